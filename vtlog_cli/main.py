@@ -1,0 +1,17 @@
+"""The `vtlog` command group. Commands only parse arguments and call library functions."""
+
+from __future__ import annotations
+
+import click
+
+from vtlog import __version__
+from vtlog_cli.bench import bench
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, prog_name="vtlog")
+def cli() -> None:
+    """vtlog: vision-tactile grasping logs as MCAP episodes (convert, validate, replay, view)."""
+
+
+cli.add_command(bench)
