@@ -6,6 +6,7 @@ import click
 
 from vtlog import __version__
 from vtlog_cli.bench import bench
+from vtlog_cli.episode_commands import info, recover, validate
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
@@ -15,3 +16,6 @@ def cli() -> None:
 
 
 cli.add_command(bench)
+cli.add_command(info)
+cli.add_command(validate)
+cli.add_command(recover)

@@ -1,0 +1,78 @@
+"""The episode contract (design/channels.md): topic names, schemas, frame ids, metadata keys.
+
+Every tool reads and writes episodes through these names; they are part of the file format.
+"""
+
+from __future__ import annotations
+
+from typing import Final
+
+GELSIGHT_IMAGE: Final = "/gelsight/image"
+GELSIGHT_LAB_IMAGE: Final = (
+    "/gelsight/lab_image"  # Li et al. ship a BGR->Lab copy; kept so export is lossless
+)
+REALSENSE_COLOR: Final = "/realsense/color/image"
+REALSENSE_DEPTH: Final = "/realsense/depth/image"
+GELSIGHT_MAX_DEPTH: Final = "/gelsight/max_depth"
+GRIPPER_STATE: Final = "/gripper/state"
+GRASP_PHASE: Final = "/grasp/phase"
+GRASP_LABEL: Final = "/grasp/label"
+SLIP_LABEL: Final = "/slip/label"
+REPLAY_DECISION: Final = "/replay/decision"
+ATTENTION_PREFIX: Final = "/replay/attention/"
+
+COMPRESSED_IMAGE: Final = "foxglove.CompressedImage"
+RAW_IMAGE: Final = "foxglove.RawImage"
+
+# Image streams by sensor name, as `Episode.frames(sensor)` takes them.
+SENSOR_TOPICS: Final[dict[str, str]] = {
+    "gelsight": GELSIGHT_IMAGE,
+    "camera": REALSENSE_COLOR,
+    "depth": REALSENSE_DEPTH,
+    "gelsight_lab": GELSIGHT_LAB_IMAGE,
+}
+
+# One frame_id per sensor, the same on every message (Rerun builds its frame tree from them).
+FRAME_IDS: Final[dict[str, str]] = {
+    GELSIGHT_IMAGE: "gelsight",
+    GELSIGHT_LAB_IMAGE: "gelsight",
+    REALSENSE_COLOR: "camera_color",
+    REALSENSE_DEPTH: "camera_depth",
+}
+
+# Allowed schema names per contract topic; topics not listed here are free.
+TOPIC_SCHEMAS: Final[dict[str, frozenset[str]]] = {
+    GELSIGHT_IMAGE: frozenset({COMPRESSED_IMAGE, RAW_IMAGE}),
+    GELSIGHT_LAB_IMAGE: frozenset({COMPRESSED_IMAGE, RAW_IMAGE}),
+    REALSENSE_COLOR: frozenset({COMPRESSED_IMAGE, RAW_IMAGE}),
+    REALSENSE_DEPTH: frozenset({RAW_IMAGE}),
+    GELSIGHT_MAX_DEPTH: frozenset({"vtlog.MaxDepth"}),
+    GRASP_PHASE: frozenset({"vtlog.GraspPhase"}),
+    GRASP_LABEL: frozenset({"vtlog.GraspLabel"}),
+    SLIP_LABEL: frozenset({"vtlog.SlipLabel"}),
+    REPLAY_DECISION: frozenset({"vtlog.ReplayDecision"}),
+}
+
+REQUIRED_TOPICS: Final = (GELSIGHT_IMAGE, REALSENSE_COLOR, GRASP_PHASE)
+IMAGE_TOPICS: Final = frozenset({GELSIGHT_IMAGE, GELSIGHT_LAB_IMAGE, REALSENSE_COLOR, REALSENSE_DEPTH})
+
+PHASES: Final = ("pinch", "slide", "grasp")
+OUTCOMES: Final = ("slip", "safe", "damage")  # index = the fruit datasets' status code
+
+# MCAP metadata record names.
+EPISODE_METADATA: Final = "vtlog.episode"
+SOURCE_METADATA: Final = "vtlog.source"
+
+# Datasets without capture timestamps: frame n is at BASE + n / 30 Hz, so conversions repeat exactly.
+DATASET_TIME_BASE_NS: Final = 1_600_000_000 * 1_000_000_000
+DATASET_FRAME_RATE_HZ: Final = 30
+
+
+def frame_time_ns(frame_number: int) -> int:
+    """Capture time of frame `frame_number` of a dataset without timestamps (30 Hz, fixed base)."""
+    return DATASET_TIME_BASE_NS + frame_number * 1_000_000_000 // DATASET_FRAME_RATE_HZ
+
+
+def is_image_topic(topic: str) -> bool:
+    """True for the contract's image streams and attention overlays."""
+    return topic in IMAGE_TOPICS or topic.startswith(ATTENTION_PREFIX)

@@ -1,0 +1,247 @@
+"""Writing episode MCAP files: atomic, deterministic, every time field set explicitly."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping
+from pathlib import Path
+from types import TracebackType
+from typing import IO, Literal
+
+import numpy as np
+from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
+from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
+from google.protobuf.message import Message
+from mcap.writer import CompressionType, Writer
+from mcap_protobuf.schema import build_file_descriptor_set
+
+from vtlog import __version__
+from vtlog.errors import OverwriteError, VtlogError
+from vtlog.messages import set_stamp
+
+Compression = Literal["none", "lz4", "zstd"]
+IMAGE_FORMATS = ("png", "jpeg")
+RAW_ENCODINGS = {"rgb8": (3, 1), "bgr8": (3, 1), "mono8": (1, 1), "16UC1": (1, 2), "mono16": (1, 2)}
+_COMPRESSION = {"none": CompressionType.NONE, "lz4": CompressionType.LZ4, "zstd": CompressionType.ZSTD}
+LIBRARY = f"vtlog {__version__}"
+
+
+def temporary_path_for(path: Path) -> Path:
+    """The hidden sibling a file is written to before it is renamed into place."""
+    return path.with_name(f".{path.name}.{os.getpid()}.partial")
+
+
+def set_timestamp(message: Message, capture_ns: int) -> None:
+    """Set the `timestamp` field (google.protobuf.Timestamp) of a Foxglove or vtlog message."""
+    set_stamp(message.timestamp, capture_ns)  # type: ignore[attr-defined]
+
+
+class EpisodeWriter:
+    """Writes one episode MCAP file.
+
+    Use it as a context manager. The file is written to a hidden temporary sibling and
+    renamed into place only when the block ends without error; on any exception (Ctrl-C
+    included) the temporary file is removed and nothing is left behind. It refuses to
+    overwrite an existing file unless `overwrite=True`.
+
+    Every message gets its log time, publish time, sequence and its own `timestamp` field
+    from the arguments, never from the clock, so the same input gives a byte-identical file.
+    """
+
+    def __init__(
+        self,
+        path: str | Path,
+        *,
+        overwrite: bool = False,
+        compression: Compression = "none",
+        chunk_size: int = 1 << 20,
+    ) -> None:
+        self.path = Path(path)
+        self.overwrite = overwrite
+        if compression not in _COMPRESSION:
+            raise VtlogError(f"unknown compression {compression!r}; use one of {sorted(_COMPRESSION)}")
+        self._compression = _COMPRESSION[compression]
+        self._chunk_size = chunk_size
+        self._stream: IO[bytes] | None = None
+        self._writer: Writer | None = None
+        self._temporary = temporary_path_for(self.path)
+        self._schemas: dict[str, int] = {}
+        self._channels: dict[str, int] = {}
+        self._sequences: dict[str, int] = {}
+        self.message_count = 0
+        self.bytes_written = 0
+
+    # -- life cycle -------------------------------------------------------------------------
+    def __enter__(self) -> EpisodeWriter:
+        if self.path.exists() and not self.overwrite:
+            raise OverwriteError("exists; pass overwrite (--force) to replace it", path=self.path)
+        if not self.path.parent.is_dir():
+            raise VtlogError("output folder does not exist", path=self.path.parent)
+        self._stream = self._temporary.open("wb")
+        self._writer = Writer(
+            self._stream,
+            chunk_size=self._chunk_size,
+            compression=self._compression,
+            enable_crcs=True,
+            enable_data_crcs=True,
+        )
+        self._writer.start(profile="", library=LIBRARY)
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        traceback: TracebackType | None,
+    ) -> None:
+        if exc_type is None:
+            self._finish()
+        else:
+            self._abandon()
+
+    def _finish(self) -> None:
+        writer, stream = self._require_open(), self._stream
+        assert stream is not None
+        try:
+            writer.finish()
+            stream.flush()
+            os.fsync(stream.fileno())
+            self.bytes_written = stream.tell()
+            stream.close()
+            self._temporary.replace(self.path)
+        except BaseException:
+            self._abandon()
+            raise
+        finally:
+            self._writer = self._stream = None
+
+    def _abandon(self) -> None:
+        if self._stream is not None:
+            self._stream.close()
+        self._temporary.unlink(missing_ok=True)
+        self._writer = self._stream = None
+
+    def _require_open(self) -> Writer:
+        if self._writer is None:
+            raise VtlogError("EpisodeWriter is not open; use it as `with EpisodeWriter(path) as w:`")
+        return self._writer
+
+    # -- records ----------------------------------------------------------------------------
+    def _channel(self, topic: str, message: Message) -> int:
+        channel_id = self._channels.get(topic)
+        if channel_id is not None:
+            return channel_id
+        writer = self._require_open()
+        name = message.DESCRIPTOR.full_name
+        schema_id = self._schemas.get(name)
+        if schema_id is None:
+            data = build_file_descriptor_set(type(message)).SerializeToString(deterministic=True)
+            schema_id = writer.register_schema(name=name, encoding="protobuf", data=data)
+            self._schemas[name] = schema_id
+        channel_id = writer.register_channel(topic=topic, message_encoding="protobuf", schema_id=schema_id)
+        self._channels[topic] = channel_id
+        return channel_id
+
+    def write(
+        self,
+        topic: str,
+        message: Message,
+        *,
+        capture_ns: int,
+        log_ns: int | None = None,
+        publish_ns: int | None = None,
+        sequence: int | None = None,
+    ) -> None:
+        """Write a protobuf message whose `timestamp` is set to `capture_ns`.
+
+        `log_ns` is when it was recorded (defaults to the capture time, for datasets
+        without a recorder clock); `publish_ns` defaults to `log_ns`; `sequence` defaults
+        to a per-topic counter starting at 1.
+        """
+        writer = self._require_open()
+        set_timestamp(message, capture_ns)
+        log = capture_ns if log_ns is None else log_ns
+        publish = log if publish_ns is None else publish_ns
+        if sequence is None:
+            sequence = self._sequences.get(topic, 0) + 1
+        self._sequences[topic] = sequence
+        writer.add_message(
+            channel_id=self._channel(topic, message),
+            log_time=log,
+            data=message.SerializeToString(deterministic=True),
+            publish_time=publish,
+            sequence=sequence,
+        )
+        self.message_count += 1
+
+    def write_compressed_image(
+        self,
+        topic: str,
+        data: bytes,
+        *,
+        image_format: str,
+        frame_id: str,
+        capture_ns: int,
+        log_ns: int | None = None,
+        publish_ns: int | None = None,
+        sequence: int | None = None,
+    ) -> None:
+        """Write PNG/JPEG bytes untouched as a `foxglove.CompressedImage`."""
+        if image_format not in IMAGE_FORMATS:
+            raise VtlogError(f"image format {image_format!r} is not one of {IMAGE_FORMATS}", path=self.path)
+        message = CompressedImage(frame_id=frame_id, data=bytes(data), format=image_format)
+        self.write(
+            topic, message, capture_ns=capture_ns, log_ns=log_ns, publish_ns=publish_ns, sequence=sequence
+        )
+
+    def write_raw_image(
+        self,
+        topic: str,
+        pixels: np.ndarray,
+        *,
+        encoding: str,
+        frame_id: str,
+        capture_ns: int,
+        log_ns: int | None = None,
+        publish_ns: int | None = None,
+        sequence: int | None = None,
+    ) -> None:
+        """Write an (H, W) or (H, W, C) array as a `foxglove.RawImage` (16-bit little endian)."""
+        if encoding not in RAW_ENCODINGS:
+            raise VtlogError(f"raw encoding {encoding!r} is not one of {sorted(RAW_ENCODINGS)}")
+        channels, item_size = RAW_ENCODINGS[encoding]
+        height, width = pixels.shape[:2]
+        if (pixels.shape[2] if pixels.ndim == 3 else 1) != channels or pixels.dtype.itemsize != item_size:
+            raise VtlogError(
+                f"{encoding} needs {channels} channel(s) of {item_size} byte(s), got {pixels.shape} {pixels.dtype}"
+            )
+        data = np.ascontiguousarray(pixels.astype(pixels.dtype.newbyteorder("<"), copy=False)).tobytes()
+        message = RawImage(
+            frame_id=frame_id,
+            width=width,
+            height=height,
+            encoding=encoding,
+            step=width * channels * item_size,
+            data=data,
+        )
+        self.write(
+            topic, message, capture_ns=capture_ns, log_ns=log_ns, publish_ns=publish_ns, sequence=sequence
+        )
+
+    def add_metadata(self, name: str, values: Mapping[str, str]) -> None:
+        """Store per-episode facts as an MCAP metadata record (keys sorted for determinism)."""
+        writer = self._require_open()
+        bad = [k for k, v in values.items() if not isinstance(v, str) or not isinstance(k, str)]
+        if bad:
+            raise VtlogError(f"metadata {name!r} values must be strings; not: {bad}")
+        writer.add_metadata(name, {key: values[key] for key in sorted(values)})
+
+    def add_attachment(self, name: str, data: bytes, *, media_type: str, log_ns: int) -> None:
+        """Attach a file (e.g. a source label file) with a fixed time, for determinism."""
+        self._require_open().add_attachment(
+            create_time=log_ns, log_time=log_ns, name=name, media_type=media_type, data=data
+        )
+
+    def flush(self) -> None:
+        """End the current chunk and flush it to disk: a crash later loses only what follows."""
+        self._require_open().flush()

@@ -1,0 +1,137 @@
+"""`vtlog info`, `vtlog validate`, `vtlog recover`: looking at and repairing episode files."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+import click
+
+from vtlog.episode import Episode
+from vtlog.errors import VtlogError
+from vtlog.salvage import recover_episode
+from vtlog.validation import validate_episode
+from vtlog_cli.errors import reported_errors
+
+
+def _expand(paths: tuple[Path, ...]) -> list[Path]:
+    """Files as given; folders are searched for *.mcap."""
+    result: list[Path] = []
+    for path in paths:
+        if path.is_dir():
+            found = sorted(path.rglob("*.mcap"))
+            if not found:
+                raise click.ClickException(f"{path}: folder holds no .mcap files")
+            result.extend(found)
+        else:
+            result.append(path)
+    return result
+
+
+def _seconds(ns: int, base: int) -> str:
+    return f"{(ns - base) / 1e9:.3f}s"
+
+
+def print_description(description: dict[str, Any]) -> None:
+    """The human-readable form of `Episode.describe()`."""
+    info = description["episode"]
+    title = " / ".join(info[k] for k in ("dataset", "object", "episode_id") if info.get(k))
+    click.echo(f"{description['path']}  ({title or 'no episode metadata'})")
+    click.echo(
+        f"  {description['messages']} messages over {description['duration_s']:.3f} s, written by {description['library']}"
+    )
+    grasp, slip = description["grasp_label"], description["slip_label"]
+    if grasp:
+        click.echo(
+            f"  grasp label: {grasp['outcome']} at force threshold {grasp['force_threshold']:g} px "
+            f"(object class {grasp['object_class'] or '?'})"
+        )
+    if slip:
+        state = "slip" if slip["slip"] else "stable"
+        click.echo(
+            f"  slip label: {state} ({slip['text_label']}), gripper width {slip['gripper_width_mm']:g} mm"
+        )
+    base = description["start_ns"]
+    for phase in description["phases"]:
+        click.echo(
+            f"  phase {phase['phase']:<6} {_seconds(phase['start_ns'], base)} .. {_seconds(phase['end_ns'], base)}"
+            f"  ({phase['frame_count']} frames)"
+        )
+    if description["decisions"]:
+        click.echo(f"  replayed decisions: {description['decisions']}")
+    click.echo(f"  {'topic':<28} {'schema':<26} {'messages':>8}  frames")
+    for topic, entry in description["topics"].items():
+        frames = f"{entry['format']} {entry['width']}x{entry['height']}" if "format" in entry else ""
+        click.echo(f"  {topic:<28} {entry['schema']:<26} {entry['messages']:>8}  {frames}")
+
+
+@click.command()
+@click.argument("paths", nargs=-1, required=True, type=click.Path(path_type=Path))
+@click.option("--json", "as_json", is_flag=True, help="Print one JSON document (a list, one entry per file).")
+def info(paths: tuple[Path, ...], as_json: bool) -> None:
+    """Show topics, message counts, time span, labels and frame sizes of episode files."""
+    failures = 0
+    documents: list[dict[str, Any]] = []
+    for path in _expand(paths):
+        try:
+            description = Episode.open(path).describe()
+        except VtlogError as err:
+            failures += 1
+            click.echo(f"error: {err}", err=True)
+            if as_json:
+                documents.append({"path": str(path), "error": err.reason})
+            continue
+        if as_json:
+            documents.append(description)
+        else:
+            print_description(description)
+    if as_json:
+        click.echo(json.dumps(documents, indent=2))
+    if failures:
+        sys.exit(1)
+
+
+@click.command()
+@click.argument("paths", nargs=-1, required=True, type=click.Path(path_type=Path))
+@click.option("--no-decode", is_flag=True, help="Skip decoding every image (faster; CRCs still checked).")
+@click.option("--quiet", "-q", is_flag=True, help="Print only files with problems.")
+def validate(paths: tuple[Path, ...], no_decode: bool, quiet: bool) -> None:
+    """Check CRCs and the episode contract; exit 1 if any file has a problem."""
+    bad = 0
+    files = _expand(paths)
+    for path in files:
+        report = validate_episode(path, decode_images=not no_decode)
+        if report.ok:
+            if not quiet:
+                click.echo(
+                    f"ok    {path}  ({report.messages_checked} messages, {report.images_decoded} images decoded)"
+                )
+            continue
+        bad += 1
+        click.echo(f"FAIL  {path}")
+        for problem in report.problems:
+            click.echo(f"        - {problem}")
+    if len(files) > 1 or bad:
+        click.echo(f"{len(files) - bad} of {len(files)} files valid")
+    if bad:
+        sys.exit(1)
+
+
+@click.command()
+@click.argument("source", type=click.Path(path_type=Path, dir_okay=False))
+@click.option(
+    "-o", "--output", type=click.Path(path_type=Path, dir_okay=False), required=True, help="Recovered file."
+)
+@click.option("--force", is_flag=True, help="Replace OUTPUT if it exists.")
+def recover(source: Path, output: Path, force: bool) -> None:
+    """Salvage a damaged or truncated episode: keep every complete chunk, write a finished file."""
+    with reported_errors():
+        report = recover_episode(source, output, overwrite=force)
+    for note in report.notes:
+        click.echo(f"note: {note}", err=True)
+    click.echo(report.summary_line())
+    if report.output is None:
+        raise click.ClickException(f"{source}: nothing could be recovered")
+    click.echo(f"wrote {report.output}")
