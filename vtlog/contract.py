@@ -19,6 +19,7 @@ GRASP_PHASE: Final = "/grasp/phase"
 GRASP_LABEL: Final = "/grasp/label"
 SLIP_LABEL: Final = "/slip/label"
 REPLAY_DECISION: Final = "/replay/decision"
+ROBOT_DECISION: Final = "/robot/decision"  # the recording robot's own decision, where its stack published one
 ATTENTION_PREFIX: Final = "/replay/attention/"
 
 COMPRESSED_IMAGE: Final = "foxglove.CompressedImage"
@@ -51,6 +52,8 @@ TOPIC_SCHEMAS: Final[dict[str, frozenset[str]]] = {
     GRASP_LABEL: frozenset({"vtlog.GraspLabel"}),
     SLIP_LABEL: frozenset({"vtlog.SlipLabel"}),
     REPLAY_DECISION: frozenset({"vtlog.ReplayDecision"}),
+    ROBOT_DECISION: frozenset({"vtlog.ReplayDecision"}),
+    GRIPPER_STATE: frozenset({"vtlog.GripperState"}),
 }
 
 REQUIRED_TOPICS: Final = (GELSIGHT_IMAGE, REALSENSE_COLOR, GRASP_PHASE)

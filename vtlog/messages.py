@@ -27,6 +27,7 @@ MESSAGE_NAMES = (
     "vtlog.MaxDepth",
     "vtlog.ThresholdScores",
     "vtlog.ReplayDecision",
+    "vtlog.GripperState",
 )
 
 
@@ -120,6 +121,11 @@ def main(argv: list[str]) -> int:
 
 if __name__ == "__main__":
     raise SystemExit(main(sys.argv[1:]))
+
+
+def GripperState(**fields: Any) -> Message:  # noqa: N802
+    """A `vtlog.GripperState` message."""
+    return message_class("vtlog.GripperState")(**fields)
 
 
 def set_stamp(field: Any, ns: int) -> None:
