@@ -238,11 +238,18 @@ class Episode:
         start_ns: int | None = None,
         end_ns: int | None = None,
         validate_crcs: bool = False,
+        file_order: bool = False,
     ) -> Iterator[RecordedMessage]:
-        """Decoded messages of the given topics with log time in [start_ns, end_ns] (inclusive)."""
+        """Decoded messages of the given topics with log time in [start_ns, end_ns] (inclusive),
+        in log-time order, or as written with `file_order`."""
         selected = [topics] if isinstance(topics, str) else topics
         return iter_messages(
-            self.path, selected, start_ns=start_ns, end_ns=end_ns, validate_crcs=validate_crcs
+            self.path,
+            selected,
+            start_ns=start_ns,
+            end_ns=end_ns,
+            validate_crcs=validate_crcs,
+            file_order=file_order,
         )
 
     def _single(self, topic: str) -> Any | None:

@@ -33,6 +33,10 @@ def temporary_path_for(path: Path) -> Path:
 
 def set_timestamp(message: Message, capture_ns: int) -> None:
     """Set the `timestamp` field (google.protobuf.Timestamp) of a Foxglove or vtlog message."""
+    if "timestamp" not in message.DESCRIPTOR.fields_by_name:
+        raise VtlogError(
+            f"{message.DESCRIPTOR.full_name} has no timestamp field; episodes need one on every message"
+        )
     set_stamp(message.timestamp, capture_ns)  # type: ignore[attr-defined]
 
 

@@ -22,6 +22,7 @@ from mcap_protobuf.decoder import DecoderFactory
 from vtlog.errors import EpisodeFileError
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
+MINIMUM_FILE_SIZE = 2 * len(MCAP_MAGIC) + 9 + 20  # two magics around a footer record
 
 # Every exception the mcap library lets escape on bad bytes.
 LIBRARY_READ_ERRORS: tuple[type[BaseException], ...] = (
@@ -66,7 +67,7 @@ def describe_damage(path: Path, err: BaseException) -> str:
         return "is not an MCAP file (it does not start with the MCAP magic bytes)"
     if isinstance(err, CRCValidationError):
         return f"is damaged: a CRC check failed ({err}); run `vtlog recover` to keep the intact chunks"
-    if tail != MCAP_MAGIC:
+    if tail != MCAP_MAGIC or size < MINIMUM_FILE_SIZE:
         return (
             f"is truncated or its writer died before finishing ({size} bytes, no end magic); "
             "run `vtlog recover IN -o OUT` to salvage every complete chunk"
@@ -122,16 +123,17 @@ def iter_messages(
     end_ns: int | None = None,
     validate_crcs: bool = False,
     decode: bool = True,
+    file_order: bool = False,
 ) -> Iterator[RecordedMessage]:
-    """Decoded messages of `topics` with log time in [start_ns, end_ns], in log-time order,
-    read through the chunk and message indexes."""
+    """Decoded messages of `topics` with log time in [start_ns, end_ns], in log-time order
+    (or in the order they were written, with `file_order`), read through the indexes."""
     decoders = DecoderFactory()
     cache: dict[int, Any] = {}
     with translated_errors(path), path.open("rb") as stream:
         reader = SeekingReader(stream, validate_crcs=validate_crcs)
         selected = None if topics is None else list(topics)
         for schema, channel, message in reader.iter_messages(
-            topics=selected, starting_at=start_ns, ending_at=end_ns
+            topics=selected, starting_at=start_ns, ending_at=end_ns, log_time_order=not file_order
         ):
             decoded: Any = message.data
             if decode:

@@ -109,7 +109,7 @@ def validate_episode(path: str | Path, *, decode_images: bool = True) -> Validat
     last_stamp: dict[str, int] = {}
     frame_ids: dict[str, str] = {}
     try:
-        for recorded in episode.messages():
+        for recorded in episode.messages(file_order=True):
             report.messages_checked += 1
             topic, message = recorded.topic, recorded.message
             where = f"{topic} message {recorded.sequence} (log time {recorded.log_time_ns})"
@@ -135,12 +135,12 @@ def validate_episode(path: str | Path, *, decode_images: bool = True) -> Validat
                         report.add("image", f"{where}: {problem}")
                     else:
                         report.images_decoded += 1
-            if topic == contract.GRASP_PHASE:
+            if topic == contract.GRASP_PHASE and recorded.schema_name == "vtlog.GraspPhase":
                 if message.phase not in contract.PHASES:
                     report.add("phase", f"{where}: unknown phase {message.phase!r}")
                 if stamp_ns(message.end) < stamp_ns(message.start):
                     report.add("phase", f"{where}: phase ends before it starts")
-            if topic == contract.GRASP_LABEL and message.outcome == 0:
+            if recorded.schema_name == "vtlog.GraspLabel" and message.outcome == 0:
                 report.add("label", f"{where}: outcome is unknown")
     except EpisodeFileError as err:
         report.problems.append(err.reason)

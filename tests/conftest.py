@@ -1,0 +1,40 @@
+"""Shared fixtures: small synthetic episodes, the real sample when ../shared is present,
+and an isolated HOME so Rerun writes no analytics or config into the user's."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).parent))
+
+from episode_factory import write_test_episode  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
+SHARED = REPO.parent / "shared"
+REAL_SLIP_SAMPLE = SHARED / "data" / "li2018-slip-sample"
+
+
+@pytest.fixture(autouse=True, scope="session")
+def _isolated_home(tmp_path_factory: pytest.TempPathFactory) -> None:
+    import os
+
+    home = tmp_path_factory.mktemp("home")
+    os.environ["HOME"] = str(home)
+    os.environ["RERUN_ANALYTICS"] = "0"  # never phone home from tests
+
+
+@pytest.fixture
+def episode_path(tmp_path: Path) -> Path:
+    path = tmp_path / "episode.mcap"
+    write_test_episode(path, frames_per_phase=8)
+    return path
+
+
+@pytest.fixture
+def real_slip_sample() -> Path:
+    if not REAL_SLIP_SAMPLE.is_dir():
+        pytest.skip("../shared/data/li2018-slip-sample is not present")
+    return REAL_SLIP_SAMPLE
