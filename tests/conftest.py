@@ -3,14 +3,10 @@ and an isolated HOME so Rerun writes no analytics or config into the user's."""
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import pytest
-
-sys.path.insert(0, str(Path(__file__).parent))
-
-from episode_factory import write_test_episode  # noqa: E402
+from episode_factory import write_test_episode
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED = REPO.parent / "shared"

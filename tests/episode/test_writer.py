@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import hashlib
-import os
 import signal
 import subprocess
 import sys
@@ -144,6 +143,6 @@ def test_a_killed_writer_leaves_only_a_hidden_partial_file(tmp_path: Path) -> No
         """
     )
     subprocess.run([sys.executable, "-c", script], timeout=60, check=False)
-    names = os.listdir(tmp_path)
+    names = [p.name for p in tmp_path.iterdir()]
     assert "e.mcap" not in names
     assert len(names) == 1 and names[0].startswith(".e.mcap.") and names[0].endswith(".partial")
