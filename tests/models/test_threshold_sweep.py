@@ -18,10 +18,6 @@ FrameMaker = Callable[..., torch.Tensor]
 @pytest.mark.parametrize("family", FAMILIES)
 def test_batched_sweep_equals_forward_per_threshold(family: str, make_frames: FrameMaker) -> None:
     model = build_grasp_model(family, "tiny").eval()  # type: ignore[arg-type]
-    # Larger head weights than the default init, so thresholds actually move the logits.
-    with torch.no_grad():
-        for p in model.head.parameters():
-            p.mul_(5.0)
     pv, sv = make_frames(3, 8, VISUAL_GEOMETRY, 1), make_frames(3, 8, VISUAL_GEOMETRY, 2)
     pt, st = make_frames(3, 8, TACTILE_GRASP_GEOMETRY, 3), make_frames(3, 8, TACTILE_GRASP_GEOMETRY, 4)
     with torch.inference_mode():
@@ -30,7 +26,10 @@ def test_batched_sweep_equals_forward_per_threshold(family: str, make_frames: Fr
             [model(pv, pt, sv, st, torch.full((3,), float(t))) for t in THRESHOLDS], dim=1
         )
     assert sweep.shape == per_threshold.shape == (3, 13, 3)
-    torch.testing.assert_close(sweep, per_threshold, rtol=1e-6, atol=1e-6)
+    # Only float rounding may differ (the batched matmul sums in another order): 1e-6 of the logit scale.
+    scale = per_threshold.abs().max()
+    assert (sweep - per_threshold).abs().max() <= 1e-6 * scale
+    assert torch.equal(sweep.argmax(-1), per_threshold.argmax(-1))
     # Not vacuous: different thresholds give different logits.
     assert (sweep[:, 0] - sweep[:, -1]).abs().max() > 1e-2
 

@@ -1,0 +1,272 @@
+"""Checkpoints: safetensors weights plus a JSON config. Loading never unpickles.
+
+Layout: a directory with `model.safetensors` and `config.json`, or a `NAME.safetensors` file
+with `NAME.json` beside it. Both files are written to a temporary name and renamed, so a
+crash never leaves a half-written checkpoint under the final name.
+
+Config keys: format, format_version, model (family, preset, task, modality, visual/tactile
+geometry, num_frames), input_sizes ({modality: [W, H]}), frames_per_sequence,
+frame_indices, class_names, object_class_names (null without a fruit head), vtlog_version,
+training (free-form).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from safetensors.torch import load_file, save_file
+
+import vtlog
+from vtlog.errors import CheckpointError
+from vtlog.models.grasp_model import GraspOutcomeModel
+from vtlog.models.presets import (
+    PINCH_FRAME_INDICES,
+    SLIDE_FRAME_INDICES,
+    SLIP_FRAME_OFFSETS,
+    ModelSpec,
+)
+from vtlog.models.slip_model import SlipDetectionModel
+
+FORMAT = "vtlog-checkpoint"
+FORMAT_VERSION = 1
+WEIGHTS_NAME = "model.safetensors"
+CONFIG_NAME = "config.json"
+
+Model = GraspOutcomeModel | SlipDetectionModel
+
+
+@dataclass(frozen=True)
+class CheckpointConfig:
+    """What a checkpoint's config.json holds besides the weights."""
+
+    spec: ModelSpec
+    class_names: tuple[str, ...]
+    frame_indices: dict[str, list[int]]
+    object_class_names: tuple[str, ...] | None = None
+    vtlog_version: str = vtlog.__version__
+    training: dict[str, Any] = field(default_factory=dict)
+
+    def to_json(self) -> dict[str, Any]:
+        """The JSON document written as config.json."""
+        spec = self.spec
+        input_sizes = {}
+        if spec.uses_visual:
+            input_sizes["visual"] = list(spec.visual.image_size)
+        if spec.uses_tactile:
+            input_sizes["tactile"] = list(spec.tactile.image_size)
+        return {
+            "format": FORMAT,
+            "format_version": FORMAT_VERSION,
+            "model": spec.to_json(),
+            "input_sizes": input_sizes,
+            "frames_per_sequence": spec.num_frames,
+            "frame_indices": self.frame_indices,
+            "class_names": list(self.class_names),
+            "object_class_names": None if self.object_class_names is None else list(self.object_class_names),
+            "vtlog_version": self.vtlog_version,
+            "training": self.training,
+        }
+
+    @classmethod
+    def from_json(cls, data: Mapping[str, Any]) -> CheckpointConfig:
+        """Parse config.json content (raises KeyError/TypeError/ValueError when malformed)."""
+        if data.get("format") != FORMAT:
+            raise ValueError(f"'format' is {data.get('format')!r}, not {FORMAT!r}")
+        objects = data.get("object_class_names")
+        return cls(
+            spec=ModelSpec.from_json(data["model"]),
+            class_names=tuple(data["class_names"]),
+            frame_indices={k: [int(i) for i in v] for k, v in data["frame_indices"].items()},
+            object_class_names=None if objects is None else tuple(objects),
+            vtlog_version=str(data["vtlog_version"]),
+            training=dict(data.get("training") or {}),
+        )
+
+
+def checkpoint_config(model: Model, training: Mapping[str, Any] | None = None) -> CheckpointConfig:
+    """The config of a model with the paper's frame indices and the given training info."""
+    if model.spec.task == "grasp":
+        indices = {"pinch": list(PINCH_FRAME_INDICES), "slide": list(SLIDE_FRAME_INDICES)}
+    else:
+        indices = {"slip_from_key_frame": list(SLIP_FRAME_OFFSETS)}
+    objects = model.object_classes if isinstance(model, GraspOutcomeModel) and model.object_classes else None
+    return CheckpointConfig(
+        spec=model.spec,
+        class_names=tuple(model.class_names),
+        frame_indices=indices,
+        object_class_names=objects,
+        training=dict(training or {}),
+    )
+
+
+def checkpoint_paths(path: str | Path) -> tuple[Path, Path]:
+    """(weights, config) paths for a checkpoint directory, .safetensors or .json path."""
+    p = Path(path)
+    if p.suffix == ".safetensors":
+        return p, p.with_suffix(".json")
+    if p.suffix == ".json":
+        return p.with_suffix(".safetensors"), p
+    return p / WEIGHTS_NAME, p / CONFIG_NAME
+
+
+def _write_atomically(target: Path, write: Callable[[Path], None]) -> None:
+    """Write through a temporary file in the same directory, then rename over the target."""
+    fd, tmp_name = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
+    os.close(fd)
+    tmp = Path(tmp_name)
+    try:
+        write(tmp)
+        tmp.replace(target)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def save_checkpoint(model: Model, config: CheckpointConfig | None, path: str | Path) -> tuple[Path, Path]:
+    """Write the model's weights (safetensors) and config (JSON); returns both paths.
+
+    `config=None` uses `checkpoint_config(model)`. A config whose spec differs from the
+    model's is refused, so a checkpoint always describes its own weights.
+    """
+    config = config or checkpoint_config(model)
+    if config.spec != model.spec:
+        raise CheckpointError(f"config describes {config.spec} but the model is {model.spec}", path=path)
+    weights_path, config_path = checkpoint_paths(path)
+    weights_path.parent.mkdir(parents=True, exist_ok=True)
+    tensors = {name: t.detach().cpu().contiguous() for name, t in model.state_dict().items()}
+    # The spec also rides in the safetensors header, so weights paired with a foreign config are caught.
+    metadata = {"format": FORMAT, "model": json.dumps(model.spec.to_json(), sort_keys=True)}
+    _write_atomically(weights_path, lambda tmp: save_file(tensors, str(tmp), metadata=metadata))
+    text = json.dumps(config.to_json(), indent=2, sort_keys=True) + "\n"
+
+    def write_config(tmp: Path) -> None:
+        tmp.write_text(text, encoding="utf-8")
+
+    _write_atomically(config_path, write_config)
+    return weights_path, config_path
+
+
+def read_checkpoint_config(path: str | Path) -> CheckpointConfig:
+    """Read and validate only the JSON config of a checkpoint."""
+    _, config_path = checkpoint_paths(path)
+    try:
+        text = config_path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise CheckpointError(
+            "checkpoint config is missing; was the checkpoint written completely?", path=config_path
+        ) from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise CheckpointError(f"cannot read checkpoint config: {exc}", path=config_path) from exc
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise CheckpointError(
+            f"checkpoint config is not valid JSON ({exc.msg})", path=config_path, line=exc.lineno
+        ) from exc
+    try:
+        return CheckpointConfig.from_json(data)
+    except (KeyError, TypeError, ValueError, AttributeError) as exc:
+        raise CheckpointError(f"checkpoint config is malformed: {exc!r}", path=config_path) from exc
+
+
+def _size(wh: tuple[int, int]) -> str:
+    return f"{wh[0]}x{wh[1]}"
+
+
+def _mismatches(found: ModelSpec, expected: ModelSpec) -> list[str]:
+    """Human-readable differences between a checkpoint's spec and the expected one."""
+    out = []
+    for key in ("family", "task", "modality", "preset", "num_frames"):
+        a, b = getattr(found, key), getattr(expected, key)
+        if a != b:
+            out.append(f"{key.replace('_', ' ')} is {a!r} in the checkpoint but {b!r} is expected")
+    for modality, used in (("visual", expected.uses_visual), ("tactile", expected.uses_tactile)):
+        a, b = getattr(found, modality), getattr(expected, modality)
+        if not used:
+            continue
+        if a.image_size != b.image_size:
+            out.append(
+                f"{modality} input size is {_size(a.image_size)} (W x H) in the checkpoint "
+                f"but {_size(b.image_size)} is expected"
+            )
+        if a.patch_size != b.patch_size:
+            out.append(
+                f"{modality} patch size is {_size(a.patch_size)} in the checkpoint but {_size(b.patch_size)} is expected"
+            )
+    return out
+
+
+def _load_tensors(model: Model, weights_path: Path, config: CheckpointConfig) -> None:
+    try:
+        tensors = load_file(str(weights_path))
+    except FileNotFoundError:
+        raise CheckpointError("checkpoint weights are missing", path=weights_path) from None
+    except Exception as exc:  # safetensors raises several types for a damaged header or data
+        raise CheckpointError(
+            f"checkpoint weights are damaged or not safetensors: {exc}", path=weights_path
+        ) from exc
+    try:
+        model.load_state_dict(tensors, strict=True)
+    except RuntimeError as exc:
+        raise CheckpointError(
+            f"weights do not fit the {config.spec.family} {config.spec.preset} model their config describes: {exc}",
+            path=weights_path,
+        ) from exc
+
+
+def load_weights(model: Model, path: str | Path) -> CheckpointConfig:
+    """Load a checkpoint into an existing model after checking it was saved for the same spec."""
+    weights_path, config_path = checkpoint_paths(path)
+    config = read_checkpoint_config(path)
+    problems = _mismatches(config.spec, model.spec)
+    if problems:
+        raise CheckpointError("checkpoint does not fit this model: " + "; ".join(problems), path=config_path)
+    _load_tensors(model, weights_path, config)
+    return config
+
+
+def load_checkpoint(
+    path: str | Path,
+    *,
+    family: str | None = None,
+    task: str | None = None,
+    modality: str | None = None,
+    input_sizes: Mapping[str, tuple[int, int]] | None = None,
+) -> tuple[Model, CheckpointConfig]:
+    """Build the model a checkpoint describes and load its weights; returns (model, config).
+
+    Each given expectation (family, task, modality, input sizes per modality as (W, H)) is
+    checked first; a mismatch raises CheckpointError naming the checkpoint's and the
+    expected value. The model is returned in eval mode.
+    """
+    weights_path, config_path = checkpoint_paths(path)
+    config = read_checkpoint_config(path)
+    spec = config.spec
+    problems = []
+    for key, want in (("family", family), ("task", task), ("modality", modality)):
+        if want is not None and getattr(spec, key) != want:
+            problems.append(f"{key} is {getattr(spec, key)!r} in the checkpoint but {want!r} is expected")
+    for name, want_size in (input_sizes or {}).items():
+        geometry = getattr(spec, name, None)
+        if geometry is None:
+            raise CheckpointError(f"unknown modality {name!r} in input_sizes; use 'visual' or 'tactile'")
+        if tuple(geometry.image_size) != tuple(want_size):
+            problems.append(
+                f"{name} input size is {_size(geometry.image_size)} (W x H) in the checkpoint "
+                f"but {_size((want_size[0], want_size[1]))} is expected"
+            )
+    if problems:
+        raise CheckpointError("checkpoint does not fit: " + "; ".join(problems), path=config_path)
+    model: Model
+    if spec.task == "grasp":
+        model = GraspOutcomeModel(spec, config.object_class_names)
+    else:
+        model = SlipDetectionModel(spec)
+    _load_tensors(model, weights_path, config)
+    model.eval()
+    return model, config

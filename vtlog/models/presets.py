@@ -1,0 +1,183 @@
+"""Model sizes (presets), input geometry and the full build specification of a model.
+
+A `ModelSpec` says everything needed to rebuild a model with identical parameter shapes; it
+is what a checkpoint's JSON config stores and what loading compares against.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from typing import Any, Final, Literal
+
+from vtlog.models.errors import ModelInputError
+
+Family = Literal["timesformer", "vivit", "cnn_lstm"]
+Task = Literal["grasp", "slip"]
+Modality = Literal["visual", "tactile", "visual_tactile"]
+
+FAMILIES: Final[tuple[Family, ...]] = ("timesformer", "vivit", "cnn_lstm")
+TASKS: Final[tuple[Task, ...]] = ("grasp", "slip")
+MODALITIES: Final[tuple[Modality, ...]] = ("visual", "tactile", "visual_tactile")
+PRESET_NAMES: Final[tuple[str, ...]] = ("paper", "paper-code", "small", "tiny")
+
+GRASP_CLASS_NAMES: Final[tuple[str, ...]] = ("slip", "safe", "damage")
+SLIP_CLASS_NAMES: Final[tuple[str, ...]] = ("no_slip", "slip")
+FRUIT_CLASS_NAMES: Final[tuple[str, ...]] = ("apple", "lemon", "orange", "plum", "tomato")
+
+# Frame selection of the paper: 8 frames every 3rd of a 30-frame recording, 14 from the slip key frame.
+PINCH_FRAME_INDICES: Final[tuple[int, ...]] = tuple(range(0, 22, 3))
+SLIDE_FRAME_INDICES: Final[tuple[int, ...]] = tuple(range(8, 30, 3))
+SLIP_FRAME_OFFSETS: Final[tuple[int, ...]] = tuple(range(14))
+
+FUSED_DIM: Final[int] = 40
+
+
+@dataclass(frozen=True)
+class ModelSize:
+    """Widths and depths of one preset for one task.
+
+    `embed_dim`, `depth`, `num_heads` and `mlp_ratio` size the transformers; `cnn_width` is the
+    ResNet18 base width (64 in the standard ResNet18) and `lstm_hidden` the LSTM state size
+    of the CNN+LSTM baseline (the sequence embedding of that family).
+    """
+
+    embed_dim: int
+    depth: int
+    num_heads: int
+    mlp_ratio: float = 4.0
+    cnn_width: int = 64
+    lstm_input: int = 64
+    lstm_hidden: int = 64
+
+
+_PAPER_CNN = {"cnn_width": 64, "lstm_input": 64, "lstm_hidden": 64}
+PRESETS: Final[dict[str, dict[Task, ModelSize]]] = {
+    # The paper's text: grasping D=256, 16 layers, 8 heads; slip detection D=256, 8 layers, 16 heads.
+    "paper": {
+        "grasp": ModelSize(256, 16, 8, **_PAPER_CNN),
+        "slip": ModelSize(256, 8, 16, **_PAPER_CNN),
+    },
+    # The public reference code builds the grasping transformers with 8 layers and 16 heads.
+    "paper-code": {
+        "grasp": ModelSize(256, 8, 16, **_PAPER_CNN),
+        "slip": ModelSize(256, 8, 16, **_PAPER_CNN),
+    },
+    "small": {
+        "grasp": ModelSize(64, 4, 4, cnn_width=16, lstm_input=32, lstm_hidden=32),
+        "slip": ModelSize(64, 4, 4, cnn_width=16, lstm_input=32, lstm_hidden=32),
+    },
+    "tiny": {
+        "grasp": ModelSize(32, 2, 2, cnn_width=8, lstm_input=16, lstm_hidden=16),
+        "slip": ModelSize(32, 2, 2, cnn_width=8, lstm_input=16, lstm_hidden=16),
+    },
+}
+
+
+@dataclass(frozen=True)
+class InputGeometry:
+    """Frame and patch size of one modality, both as (width, height) in pixels."""
+
+    image_size: tuple[int, int]
+    patch_size: tuple[int, int]
+
+    def __post_init__(self) -> None:
+        (w, h), (pw, ph) = self.image_size, self.patch_size
+        if pw <= 0 or ph <= 0 or w % pw or h % ph:
+            raise ModelInputError(
+                f"image size {w}x{h} (W x H) is not a whole number of {pw}x{ph} patches; "
+                "choose a patch size that divides the image size"
+            )
+
+    @property
+    def grid(self) -> tuple[int, int]:
+        """Patches per frame as (across width, across height)."""
+        return self.image_size[0] // self.patch_size[0], self.image_size[1] // self.patch_size[1]
+
+    @property
+    def num_patches(self) -> int:
+        """Patches per frame."""
+        gw, gh = self.grid
+        return gw * gh
+
+
+# Paper inputs: GelSight 200x150 with 20x15 patches, RealSense scaled to 160x120 with 16x12 patches.
+TACTILE_GRASP_GEOMETRY: Final = InputGeometry((200, 150), (20, 15))
+VISUAL_GEOMETRY: Final = InputGeometry((160, 120), (16, 12))
+# Slip detection (Li et al.): both camera and GelSight frames scaled by 0.25 to 160x120.
+TACTILE_SLIP_GEOMETRY: Final = InputGeometry((160, 120), (16, 12))
+
+
+@dataclass(frozen=True)
+class ModelSpec:
+    """Everything that fixes a model's parameter shapes: family, preset, task, modality, inputs."""
+
+    family: Family
+    preset: str
+    task: Task
+    modality: Modality
+    visual: InputGeometry
+    tactile: InputGeometry
+    num_frames: int
+
+    def __post_init__(self) -> None:
+        if self.family not in FAMILIES:
+            raise ModelInputError(
+                f"unknown model family {self.family!r}; choose one of {', '.join(FAMILIES)}"
+            )
+        if self.preset not in PRESETS:
+            raise ModelInputError(f"unknown preset {self.preset!r}; choose one of {', '.join(PRESET_NAMES)}")
+        if self.task not in TASKS:
+            raise ModelInputError(f"unknown task {self.task!r}; choose one of {', '.join(TASKS)}")
+        if self.modality not in MODALITIES:
+            raise ModelInputError(
+                f"unknown modality {self.modality!r}; choose one of {', '.join(MODALITIES)}"
+            )
+        if self.num_frames < 1:
+            raise ModelInputError(f"num_frames must be at least 1, got {self.num_frames}")
+
+    @property
+    def size(self) -> ModelSize:
+        """The preset's widths and depths for this task."""
+        return PRESETS[self.preset][self.task]
+
+    @property
+    def uses_visual(self) -> bool:
+        """Whether the model has a visual encoder."""
+        return self.modality in ("visual", "visual_tactile")
+
+    @property
+    def uses_tactile(self) -> bool:
+        """Whether the model has a tactile encoder."""
+        return self.modality in ("tactile", "visual_tactile")
+
+    def to_json(self) -> dict[str, Any]:
+        """A JSON-ready dict (tuples become lists)."""
+        return asdict(self)
+
+    @classmethod
+    def from_json(cls, data: dict[str, Any]) -> ModelSpec:
+        """Inverse of `to_json`; raises KeyError/TypeError/ModelInputError on bad content."""
+
+        def geometry(d: dict[str, Any]) -> InputGeometry:
+            iw, ih = d["image_size"]
+            pw, ph = d["patch_size"]
+            return InputGeometry((int(iw), int(ih)), (int(pw), int(ph)))
+
+        return cls(
+            family=data["family"],
+            preset=data["preset"],
+            task=data["task"],
+            modality=data["modality"],
+            visual=geometry(data["visual"]),
+            tactile=geometry(data["tactile"]),
+            num_frames=int(data["num_frames"]),
+        )
+
+
+def default_spec(family: Family, preset: str, task: Task, modality: Modality) -> ModelSpec:
+    """The paper's input geometry and frame count for a task."""
+    if task == "grasp":
+        return ModelSpec(family, preset, task, modality, VISUAL_GEOMETRY, TACTILE_GRASP_GEOMETRY, 8)
+    return ModelSpec(
+        family, preset, task, modality, VISUAL_GEOMETRY, TACTILE_SLIP_GEOMETRY, len(SLIP_FRAME_OFFSETS)
+    )
