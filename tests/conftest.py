@@ -6,7 +6,8 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-from episode_factory import write_test_episode
+
+from tests.episode_factory import write_test_episode
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED = REPO.parent / "shared"

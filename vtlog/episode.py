@@ -31,7 +31,7 @@ def timestamp_ns(message: Any) -> int:
     return stamp_ns(message.timestamp)
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)  # not frozen: frozen dataclasses cost ~2x to build, and episodes hold thousands
 class Frame:
     """One image of a stream; `image()` decodes it (RGB uint8, or uint16 for depth)."""
 

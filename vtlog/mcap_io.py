@@ -14,7 +14,7 @@ from typing import Any
 from google.protobuf.message import DecodeError
 from mcap.exceptions import McapError
 from mcap.reader import SeekingReader
-from mcap.records import Header
+from mcap.records import Header, Schema
 from mcap.stream_reader import CRCValidationError
 from mcap.summary import Summary
 from mcap_protobuf.decoder import DecoderFactory
@@ -90,6 +90,23 @@ def translated_errors(path: Path) -> Iterator[None]:
         raise EpisodeFileError(describe_damage(path, err), path=path) from err
 
 
+_DECODER_FACTORY = DecoderFactory()
+_DECODERS: dict[tuple[str, str, str, bytes], Any] = {}
+
+
+def decoder_for(message_encoding: str, schema: Schema | None) -> Any:
+    """A decoder for a channel, cached by schema content across files (building a protobuf
+    pool per file would cost more than reading a small episode)."""
+    if schema is None:
+        return None
+    key = (message_encoding, schema.name, schema.encoding, schema.data)
+    if key not in _DECODERS:
+        # The factory caches by schema id, which differs between files: give it a fresh id.
+        private = Schema(id=len(_DECODERS) + 1, name=schema.name, encoding=schema.encoding, data=schema.data)
+        _DECODERS[key] = _DECODER_FACTORY.decoder_for(message_encoding, private)
+    return _DECODERS[key]
+
+
 @dataclass(frozen=True)
 class FileSummary:
     """What the summary section of a finished MCAP file says."""
@@ -127,7 +144,6 @@ def iter_messages(
 ) -> Iterator[RecordedMessage]:
     """Decoded messages of `topics` with log time in [start_ns, end_ns], in log-time order
     (or in the order they were written, with `file_order`), read through the indexes."""
-    decoders = DecoderFactory()
     cache: dict[int, Any] = {}
     with translated_errors(path), path.open("rb") as stream:
         reader = SeekingReader(stream, validate_crcs=validate_crcs)
@@ -139,7 +155,7 @@ def iter_messages(
             if decode:
                 decoder = cache.get(channel.id)
                 if decoder is None:
-                    decoder = decoders.decoder_for(channel.message_encoding, schema)
+                    decoder = decoder_for(channel.message_encoding, schema)
                     if decoder is None:
                         raise EpisodeFileError(
                             f"topic {channel.topic} has encoding {channel.message_encoding!r}, "

@@ -7,8 +7,8 @@ from pathlib import Path
 
 import numpy as np
 from click.testing import CliRunner
-from episode_factory import encoded, write_test_episode
 
+from tests.episode_factory import encoded, write_test_episode
 from vtlog import contract, messages
 from vtlog.episode_writer import EpisodeWriter
 from vtlog_cli.main import cli

@@ -7,8 +7,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from episode_factory import write_test_episode
 
+from tests.episode_factory import write_test_episode
 from vtlog import contract
 from vtlog.episode import Episode
 from vtlog.errors import EpisodeFileError

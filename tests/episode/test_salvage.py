@@ -6,9 +6,9 @@ import io
 from pathlib import Path
 
 import pytest
-from episode_factory import write_test_episode
 from mcap.reader import NonSeekingReader, make_reader
 
+from tests.episode_factory import write_test_episode
 from vtlog import contract
 from vtlog.episode import Episode
 from vtlog.errors import EpisodeFileError

@@ -11,10 +11,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from episode_factory import encoded, write_test_episode
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
+from tests.episode_factory import encoded, write_test_episode
 from vtlog import contract, messages
 from vtlog.episode_writer import EpisodeWriter
 from vtlog.errors import OverwriteError, VtlogError
