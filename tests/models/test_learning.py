@@ -29,7 +29,7 @@ def test_grasp_loss_decreases(family: str) -> None:
     torch.manual_seed(0)
     model = build_grasp_model(family, "tiny", visual=VISUAL, tactile=TACTILE, num_frames=4)  # type: ignore[arg-type]
     visual, tactile, thresholds, labels = _problem(24)
-    optimiser = torch.optim.Adam(model.parameters(), lr=3e-3)
+    optimiser = torch.optim.Adam(model.parameters(), lr=1e-3)
     losses = []
     for _ in range(40):
         optimiser.zero_grad()
