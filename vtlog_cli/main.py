@@ -6,6 +6,7 @@ import click
 
 from vtlog import __version__
 from vtlog_cli.bench import bench
+from vtlog_cli.bench_io import bench_io
 from vtlog_cli.episode_commands import info, recover, validate
 
 
@@ -16,6 +17,7 @@ def cli() -> None:
 
 
 cli.add_command(bench)
+bench.add_command(bench_io)
 cli.add_command(info)
 cli.add_command(validate)
 cli.add_command(recover)
