@@ -6,7 +6,9 @@ import click
 
 from vtlog import __version__
 from vtlog_cli.bench import bench
+from vtlog_cli.bench_convert import bench_convert
 from vtlog_cli.bench_io import bench_io
+from vtlog_cli.convert_commands import convert, export
 from vtlog_cli.episode_commands import info, recover, validate
 
 
@@ -21,3 +23,6 @@ bench.add_command(bench_io)
 cli.add_command(info)
 cli.add_command(validate)
 cli.add_command(recover)
+cli.add_command(convert)
+cli.add_command(export)
+bench.add_command(bench_convert)

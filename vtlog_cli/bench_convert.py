@@ -1,0 +1,6 @@
+import click
+
+
+@click.command("convert")
+def bench_convert() -> None:
+    """placeholder"""

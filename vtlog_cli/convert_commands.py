@@ -1,0 +1,82 @@
+"""`vtlog convert` and `vtlog export`: source datasets to episodes and back."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from converters import available_formats
+from vtlog.conversion import convert_sources, export_dataset, iter_failures
+from vtlog_cli.errors import reported_errors
+
+
+@click.command()
+@click.argument("sources", nargs=-1, required=True, type=click.Path(path_type=Path))
+@click.option("-o", "--out", required=True, type=click.Path(path_type=Path), help="Output folder.")
+@click.option(
+    "--format", "fmt", type=click.Choice(available_formats()), help="Source format (default: detect)."
+)
+@click.option(
+    "--jobs", "-j", type=click.IntRange(min=1), default=None, help="Worker processes (default: CPU count)."
+)
+@click.option(
+    "--keep-going", is_flag=True, help="Convert the other episodes when one fails (exit code stays 1)."
+)
+@click.option("--force", is_flag=True, help="Reconvert episodes that are up to date.")
+@click.option(
+    "--topic-map",
+    type=click.Path(exists=True, dir_okay=False, path_type=Path),
+    help="YAML topic map for rosbag sources.",
+)
+@click.option("--quiet", "-q", is_flag=True, help="No progress bar.")
+def convert(
+    sources: tuple[Path, ...],
+    out: Path,
+    fmt: str | None,
+    jobs: int | None,
+    keep_going: bool,
+    force: bool,
+    topic_map: Path | None,
+    quiet: bool,
+) -> None:
+    """Convert datasets or bags (SOURCES) into one episode MCAP per grasp under OUT, plus OUT/manifest.jsonl."""
+    with reported_errors():
+        summary = convert_sources(
+            list(sources),
+            out,
+            fmt,
+            jobs=jobs,
+            keep_going=keep_going,
+            force=force,
+            progress=not quiet,
+            topic_map=topic_map,
+        )
+    for line in iter_failures(summary):
+        click.echo(f"failed: {line}", err=True)
+    click.echo(summary.describe())
+    if not summary.ok:
+        raise SystemExit(1)
+
+
+@click.command()
+@click.argument("out", type=click.Path(exists=True, file_okay=False, path_type=Path))
+@click.option(
+    "-o",
+    "--dest",
+    required=True,
+    type=click.Path(path_type=Path),
+    help="Folder to rebuild the source layout in.",
+)
+@click.option(
+    "--format",
+    "fmt",
+    required=True,
+    type=click.Choice(["li2018-slip", "gtlidar-fruit"]),
+    help="Source layout to rebuild.",
+)
+def export(out: Path, dest: Path, fmt: str) -> None:
+    """Rebuild the source files (images byte for byte, label files) of the episodes in OUT."""
+    with reported_errors():
+        written = export_dataset(out, dest, fmt)
+    click.echo(f"exported {len(written)} files to {dest}")
