@@ -8,8 +8,10 @@ from vtlog import __version__
 from vtlog_cli.bench import bench
 from vtlog_cli.bench_convert import bench_convert
 from vtlog_cli.bench_io import bench_io
+from vtlog_cli.bench_synth import bench_synth
 from vtlog_cli.convert_commands import convert, export
 from vtlog_cli.episode_commands import info, recover, validate
+from vtlog_cli.synth_command import synth
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
@@ -26,3 +28,5 @@ cli.add_command(recover)
 cli.add_command(convert)
 cli.add_command(export)
 bench.add_command(bench_convert)
+cli.add_command(synth)
+bench.add_command(bench_synth)

@@ -1,0 +1,113 @@
+"""`vtlog bench synth`: the cost of rendering measured against the image-encoding floor.
+
+(a) **floor**: encode and write pre-rendered frames of the same count, sizes and formats as
+the dataset (frames of two simulated episodes, cycled), in the same process pool;
+(b) **synth**: the full `synthesize` run. The ratio b / a is the rendering overhead
+(target: at most 1.5 with two workers).
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import shutil
+import tempfile
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+import numpy.typing as npt
+
+from vtlog.sim import fruit_writer, slip_writer
+from vtlog.sim.common import write_image
+from vtlog.sim.grasp import Scene, lift_window_states
+from vtlog.sim.objects import SimulatorError
+from vtlog.sim.synth import DEFAULT_CLASSES, synthesize
+
+Frames = list[tuple[str, npt.NDArray[np.uint8]]]
+_FRAMES: list[Frames] = []
+"""Pre-rendered (suffix-tagged) frames per sample episode; inherited by forked workers."""
+
+
+@dataclass(frozen=True)
+class SynthBenchResult:
+    """Timings of one side-by-side run."""
+
+    kind: str
+    episodes: int
+    jobs: int
+    frames: int
+    floor_s: float
+    synth_s: float
+
+    @property
+    def ratio(self) -> float:
+        return self.synth_s / self.floor_s
+
+    def table(self) -> str:
+        """The result as a small text table."""
+        rows = [
+            f"kind {self.kind}, {self.episodes} episodes, {self.frames} image files, {self.jobs} workers",
+            f"(a) encode+write pre-rendered frames: {self.floor_s:8.2f} s",
+            f"(b) full synth (render+encode+write): {self.synth_s:8.2f} s",
+            f"ratio b/a: {self.ratio:.2f} (rendering adds {100 * (self.ratio - 1):.0f}%; target <= 50%)",
+        ]
+        return "\n".join(rows)
+
+
+def _sample_frames(kind: str, seed: int) -> list[Frames]:
+    samples: list[Frames] = []
+    classes = list(DEFAULT_CLASSES[kind])
+    if kind == "fruit":
+        for job in fruit_writer.plan(classes, 2, seed):
+            _, pinch, slide = fruit_writer.simulate(job)
+            frames: Frames = []
+            for action in (pinch, slide):
+                frames += [(".png", im) for im in action.camera] + [(".png", im) for im in action.gelsight]
+            samples.append(frames)
+    elif kind == "slip":
+        for slip_job in slip_writer.plan(classes, 2, seed):
+            rng = np.random.default_rng(seed)
+            inst = slip_job.instance
+            scene = Scene(inst, rng, gel_size=(320, 240), gel_output=(640, 480), backdrop="light")
+            action = scene.render("lift", lift_window_states(inst, scene.contact_centre, slip_job.closure_mm))
+            frames = []
+            for cam, gel in zip(action.camera, action.gelsight, strict=True):
+                lab = np.asarray(cv2.cvtColor(gel, cv2.COLOR_BGR2Lab), np.uint8)
+                frames += [(".jpg", cam), (".jpg", gel), (".jpg", lab)]
+            samples.append(frames)
+    else:
+        raise SimulatorError(f"bench synth supports kinds fruit and slip, not {kind!r}")
+    return samples
+
+
+def _encode_episode(args: tuple[int, str]) -> int:
+    index, root = args
+    folder = Path(root) / f"episode_{index:05d}"
+    folder.mkdir(parents=True, exist_ok=True)
+    frames = _FRAMES[index % len(_FRAMES)]
+    for i, (suffix, image) in enumerate(frames):
+        write_image(folder / f"frame_{i:04d}{suffix}", image)
+    return len(frames)
+
+
+def run_synth_benchmark(
+    kind: str = "fruit", episodes: int = 12, jobs: int = 2, seed: int = 0
+) -> SynthBenchResult:
+    """Time (a) encoding pre-rendered frames and (b) the full synth, with the same pool size."""
+    _FRAMES[:] = _sample_frames(kind, seed)
+    work = Path(tempfile.mkdtemp(prefix="vtlog-bench-synth-"))
+    try:
+        context = multiprocessing.get_context("fork")
+        started = time.perf_counter()
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=context) as pool:
+            counts = list(pool.map(_encode_episode, [(i, str(work / "floor")) for i in range(episodes)]))
+        floor_s = time.perf_counter() - started
+        report = synthesize(kind, work / "synth", episodes=episodes, jobs=jobs, seed=seed, progress=False)
+        synth_s = report.seconds
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+        _FRAMES.clear()
+    return SynthBenchResult(kind, episodes, jobs, sum(counts), floor_s, synth_s)

@@ -1,0 +1,169 @@
+"""Writer of the Li et al. 2018 slip-detection layout (``li2018-slip``), as the real files are::
+
+    <root>/objectNNN_result.dat      one line per grasp, single spaces, LF, no trailing newline:
+                                     "<width> <text_label> <numeric_label> <start> <end> <key> <width_id> <session>"
+                                     e.g. "67.8 fail 0 930 1100 1027 067_80 _s09_"
+    <root>/objectNNN/<width_id>_mm/external_imgw<width_id><session><frame:08d>.jpg   camera
+                                  /gelsight_imgw<width_id><session><frame:08d>.jpg   GelSight
+                                  /gelsight_lab_imgw<width_id><session><frame:08d>.jpg  BGR->Lab
+
+All frames 640x480 JPEG, 21 per stream (key-5 .. key+15). Width in mm written like ``68``,
+``67.8``; width id in hundredths ``067_80``. Labels: 0 = slip (the object moves relative to
+the fingers during the lift), 1 = stable; even objects use ``fail``/``ok``, odd objects
+``slip``/``success``. Lines are grouped slips first, each group in recording order, as in
+the real files. Truth keys: ``"objectNNN/<width_id>"``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from vtlog.sim.common import JobResult, stream_rng, write_image
+from vtlog.sim.grasp import LIFT_FRAMES, LIFT_KEY_OFFSET, Scene, lift_window_states
+from vtlog.sim.objects import PX_PER_MM_GEL, ObjectInstance, draw_instance, object_class
+from vtlog.sim.truth import TRUTH_ARRAYS, write_npz
+
+KIND_KEY = 2
+GRASPS_PER_OBJECT = 11
+VOCABULARIES = (("fail", "ok"), ("slip", "success"))
+
+
+@dataclass(frozen=True)
+class SlipJob:
+    """One grasp (one width) of one object."""
+
+    object_index: int
+    grasp_index: int
+    instance: ObjectInstance
+    width_hundredths: int
+    start: int
+    end: int
+    key: int
+    session: str
+    vocabulary: tuple[str, str]
+    seed: int
+
+    @property
+    def object_name(self) -> str:
+        return f"object{self.object_index + 1:03d}"
+
+    @property
+    def width_id(self) -> str:
+        return f"{self.width_hundredths // 100:03d}_{self.width_hundredths % 100:02d}"
+
+    @property
+    def width_text(self) -> str:
+        return f"{self.width_hundredths / 100:g}"
+
+    @property
+    def closure_mm(self) -> float:
+        return self.instance.size_mm[0] - self.width_hundredths / 100.0
+
+    @property
+    def label(self) -> int:
+        """0 slip, 1 stable: the gel depth at this width against the slip limit."""
+        return 0 if float(self.instance.gel_depth_px(self.closure_mm)) < self.instance.slip_limit else 1
+
+
+def plan(classes: list[str], episodes: int, seed: int) -> list[SlipJob]:
+    """Objects of ~11 grasps each (at least two objects, so both vocabularies occur)."""
+    objects = max(math.ceil(episodes / GRASPS_PER_OBJECT), 2 if episodes >= 2 else 1)
+    jobs: list[SlipJob] = []
+    for o in range(objects):
+        count = episodes // objects + (1 if o < episodes % objects else 0)
+        rng = stream_rng(seed, KIND_KEY, 0, o)
+        inst = draw_instance(object_class(classes[o % len(classes)]), rng)
+        # Widths on a 0.1 mm grid around the width where the grip just holds.
+        hold_closure = inst.slip_limit / (PX_PER_MM_GEL * inst.gel_share)
+        centre = round((inst.size_mm[0] - hold_closure) * 10)
+        span = max(8, count)
+        grid = np.arange(centre - span, centre + span + 1)
+        grid = grid[grid < round(inst.size_mm[0] * 10) - 1]
+        widths = sorted(int(w) * 10 for w in rng.choice(grid, size=count, replace=False))[::-1]
+        session = f"_s{int(rng.integers(1, 20)):02d}_"
+        frame = int(rng.integers(100, 200))
+        order = rng.permutation(count)
+        for g in order:
+            start = frame
+            key = start + int(rng.integers(90, 250))
+            end = key + int(rng.integers(50, 110))
+            jobs.append(
+                SlipJob(o, int(g), inst, widths[int(g)], start, end, key, session, VOCABULARIES[o % 2], seed)
+            )
+            frame = end + int(rng.integers(300, 900))
+    jobs.sort(key=lambda j: (j.object_index, j.grasp_index))
+    return jobs
+
+
+def run(job: SlipJob, root: Path) -> JobResult:
+    """Render and write the 21 x 3 JPEG frames of one grasp."""
+    rng = stream_rng(job.seed, KIND_KEY, 1, job.object_index, job.grasp_index)
+    scene = Scene(job.instance, rng, gel_size=(320, 240), gel_output=(640, 480), backdrop="light")
+    action = scene.render("lift", lift_window_states(job.instance, scene.contact_centre, job.closure_mm))
+    folder = root / job.object_name / f"{job.width_id}_mm"
+    folder.mkdir(parents=True, exist_ok=True)
+    frames = list(range(job.key - LIFT_KEY_OFFSET, job.key - LIFT_KEY_OFFSET + LIFT_FRAMES))
+    stem = f"imgw{job.width_id}{job.session}"
+    for frame, cam, gel in zip(frames, action.camera, action.gelsight, strict=True):
+        write_image(folder / f"external_{stem}{frame:08d}.jpg", cam)
+        write_image(folder / f"gelsight_{stem}{frame:08d}.jpg", gel)
+        write_image(
+            folder / f"gelsight_lab_{stem}{frame:08d}.jpg",
+            np.asarray(cv2.cvtColor(gel, cv2.COLOR_BGR2Lab), np.uint8),
+        )
+    key = f"{job.object_name}/{job.width_id}"
+    arrays = f"{TRUTH_ARRAYS}/{job.object_name}/{job.width_id}.npz"
+    write_npz(root / arrays, {"lift_depth": action.depth_maps.astype(np.float16)})
+    label = job.label
+    record: dict[str, Any] = {
+        "class": job.instance.class_name,
+        "category": job.instance.category,
+        "instance": job.instance.to_json(),
+        "safe_interval": list(job.instance.safe_interval),
+        "width_mm": job.width_hundredths / 100.0,
+        "closure_mm": job.closure_mm,
+        "threshold": float(job.instance.gel_depth_px(job.closure_mm)),
+        "label": label,
+        "outcome": "slip" if label == 0 else "stable",
+        "frames": frames,
+        "key_frame": job.key,
+        "max_depth": {"lift": action.max_depth},
+        "arrays": arrays,
+        "depth_map_size": [int(action.depth_maps.shape[2]), int(action.depth_maps.shape[1])],
+    }
+    line = (
+        job.object_index,
+        label,
+        job.start,
+        " ".join(
+            [
+                job.width_text,
+                job.vocabulary[label],
+                str(label),
+                str(job.start),
+                str(job.end),
+                str(job.key),
+                job.width_id,
+                job.session,
+            ]
+        ),
+    )
+    return JobResult(truth={key: record}, lines=[line])
+
+
+def finish(results: list[JobResult], root: Path) -> None:
+    """Write each object's result file: slips first, then stable grasps, in recording order."""
+    per_object: dict[int, list[tuple[int, int, str]]] = {}
+    for result in results:
+        for object_index, label, start, text in result.lines:
+            per_object.setdefault(object_index, []).append((label, start, text))
+    for object_index, rows in per_object.items():
+        rows.sort(key=lambda r: (r[0], r[1]))
+        path = root / f"object{object_index + 1:03d}_result.dat"
+        path.write_bytes("\n".join(r[2] for r in rows).encode("utf-8"))

@@ -1,0 +1,178 @@
+"""Orchestration of `vtlog synth`: plan episodes, render them in a process pool, write atomically.
+
+Each kind is a writer module with ``plan(classes, episodes, seed) -> jobs``,
+``run(job, root) -> JobResult`` (renders and writes one job's files) and
+``finish(results, root)`` (index files). Every job seeds its own RNG from (seed, its
+indices), and results are collected in plan order, so the output is byte-identical for a
+seed whatever ``jobs`` is. The dataset is written into a hidden temporary folder beside
+``out_dir`` and renamed into place at the end.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import shutil
+import time
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from functools import partial
+from pathlib import Path
+from types import ModuleType
+from typing import Any, Literal
+
+from tqdm import tqdm
+
+from vtlog.errors import OverwriteError
+from vtlog.sim import fruit_writer, rosbag_writer, slip_writer
+from vtlog.sim.common import JobResult
+from vtlog.sim.objects import FRUITS, RIGID, SimulatorError, object_class
+from vtlog.sim.truth import TRUTH_FILE, write_truth
+
+Kind = Literal["fruit", "slip", "rosbag"]
+KINDS: tuple[Kind, ...] = ("fruit", "slip", "rosbag")
+DEFAULT_CLASSES: dict[str, tuple[str, ...]] = {"fruit": FRUITS, "slip": RIGID, "rosbag": FRUITS}
+_WRITERS: dict[str, ModuleType] = {"fruit": fruit_writer, "slip": slip_writer, "rosbag": rosbag_writer}
+
+
+@dataclass(frozen=True)
+class SynthReport:
+    """What `synthesize` wrote."""
+
+    kind: str
+    out_dir: Path
+    episodes: int
+    classes: tuple[str, ...]
+    seed: int
+    truth_path: Path
+    files: int
+    bytes: int
+    seconds: float
+
+
+def _run_job(kind: str, root: Path, options: dict[str, Any], job: Any) -> JobResult:
+    writer = _WRITERS[kind]
+    if options:
+        result: JobResult = writer.run(job, root, **options)
+    else:
+        result = writer.run(job, root)
+    return result
+
+
+def _check_out_dir(out: Path, force: bool) -> None:
+    if out.exists() and not out.is_dir():
+        raise OverwriteError("exists and is not a folder; choose another output", path=out)
+    if out.is_dir() and any(out.iterdir()) and not force:
+        raise OverwriteError("folder is not empty; pass --force (force=True) to replace it", path=out)
+
+
+def synthesize(
+    kind: str,
+    out_dir: str | Path,
+    *,
+    episodes: int = 12,
+    classes: Sequence[str] | None = None,
+    seed: int = 0,
+    jobs: int = 1,
+    force: bool = False,
+    progress: bool = True,
+    storage: str = "sqlite3",
+) -> SynthReport:
+    """Synthesize a dataset of ``kind`` ('fruit', 'slip' or 'rosbag') into ``out_dir``.
+
+    ``episodes`` is the number of grasps (fruit samples, slip grasps, rosbag grasps);
+    ``classes`` defaults to the six fruits (fruit, rosbag) or the rigid objects (slip);
+    ``storage`` (rosbag only): the ROS 2 bag's storage, "sqlite3" or "mcap" (a ROS 1 bag is
+    always written beside it). Byte-identical for the same arguments whatever ``jobs`` is.
+    The ground truth goes
+    to ``<out_dir>/vtlog_truth.json`` (+ ``vtlog_truth/``). ``episodes=4`` takes seconds.
+    """
+    if kind not in _WRITERS:
+        raise SimulatorError(f"unknown kind {kind!r}; choose one of {', '.join(KINDS)}")
+    if episodes < 1:
+        raise SimulatorError(f"episodes must be at least 1, got {episodes}")
+    if jobs < 1:
+        raise SimulatorError(f"jobs must be at least 1, got {jobs}")
+    chosen = tuple(classes) if classes else DEFAULT_CLASSES[kind]
+    for name in chosen:
+        object_class(name)
+    options: dict[str, Any] = {}
+    if kind == "rosbag":
+        options["storage"] = rosbag_writer.check_storage(storage)
+    out = Path(out_dir)
+    _check_out_dir(out, force)
+    started = time.perf_counter()
+    writer = _WRITERS[kind]
+    plan = writer.plan(list(chosen), episodes, seed)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.parent / f".{out.name}.tmp-{os.getpid()}"
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    tmp.mkdir()
+    try:
+        worker: Callable[[Any], JobResult] = partial(_run_job, kind, tmp, options)
+        results = _map(worker, plan, jobs, progress, kind)
+        writer.finish(results, tmp)
+        truth: dict[str, dict[str, Any]] = {}
+        for result in results:
+            truth.update(result.truth)
+        truth_path = write_truth(tmp, kind, seed, truth)
+        files, size = _count(tmp)
+        _replace(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return SynthReport(
+        kind=kind,
+        out_dir=out,
+        episodes=episodes,
+        classes=chosen,
+        seed=seed,
+        truth_path=out / truth_path.name,
+        files=files,
+        bytes=size,
+        seconds=time.perf_counter() - started,
+    )
+
+
+def _map(
+    worker: Callable[[Any], JobResult], plan: list[Any], jobs: int, progress: bool, kind: str
+) -> list[JobResult]:
+    bar = tqdm(total=len(plan), disable=not progress, unit="job", desc=f"synth {kind}")
+    try:
+        if jobs == 1 or len(plan) == 1:
+            results = []
+            for job in plan:
+                results.append(worker(job))
+                bar.update()
+            return results
+        # fork: workers inherit the imported renderers, no re-import per worker.
+        context = multiprocessing.get_context("fork")
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=context) as pool:
+            results = []
+            for result in pool.map(worker, plan, chunksize=1):
+                results.append(result)
+                bar.update()
+            return results
+    finally:
+        bar.close()
+
+
+def _count(root: Path) -> tuple[int, int]:
+    files = [p for p in root.rglob("*") if p.is_file()]
+    return len(files), sum(p.stat().st_size for p in files)
+
+
+def _replace(tmp: Path, out: Path) -> None:
+    """Rename the finished temporary folder onto ``out`` (an old ``out`` is removed after)."""
+    if out.exists():
+        old = out.parent / f".{out.name}.old-{os.getpid()}"
+        out.rename(old)
+        tmp.rename(out)
+        shutil.rmtree(old, ignore_errors=True)
+    else:
+        tmp.rename(out)
+
+
+__all__ = ["DEFAULT_CLASSES", "KINDS", "TRUTH_FILE", "SynthReport", "synthesize"]

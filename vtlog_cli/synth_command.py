@@ -1,0 +1,58 @@
+"""`vtlog synth`: write a simulated dataset in a source format, with its ground truth."""
+
+from __future__ import annotations
+
+import click
+
+from vtlog.errors import VtlogError
+from vtlog.sim import KINDS, synthesize
+
+
+@click.command("synth")
+@click.option("--kind", type=click.Choice(KINDS), required=True, help="Layout to write.")
+@click.option(
+    "-o", "--output", "out_dir", type=click.Path(file_okay=False), required=True, help="Output folder."
+)
+@click.option(
+    "--episodes", default=12, show_default=True, type=click.IntRange(min=1), help="Number of grasps."
+)
+@click.option("--classes", multiple=True, help="Object classes (repeat or comma-separate); default per kind.")
+@click.option("--seed", default=0, show_default=True, help="Random seed (same seed, same bytes).")
+@click.option("--jobs", default=1, show_default=True, type=click.IntRange(min=1), help="Worker processes.")
+@click.option(
+    "--storage",
+    type=click.Choice(["sqlite3", "mcap"]),
+    default="sqlite3",
+    show_default=True,
+    help="ROS 2 bag storage (rosbag kind).",
+)
+@click.option("--force", is_flag=True, help="Replace a non-empty output folder.")
+def synth(
+    kind: str,
+    out_dir: str,
+    episodes: int,
+    classes: tuple[str, ...],
+    seed: int,
+    jobs: int,
+    storage: str,
+    force: bool,
+) -> None:
+    """Simulate grasps and write them as a fruit, slip or rosbag dataset (+ vtlog_truth.json)."""
+    names = [name.strip() for item in classes for name in item.split(",") if name.strip()]
+    try:
+        report = synthesize(
+            kind,
+            out_dir,
+            episodes=episodes,
+            classes=names or None,
+            seed=seed,
+            jobs=jobs,
+            force=force,
+            storage=storage,
+        )
+    except VtlogError as exc:
+        raise click.ClickException(str(exc)) from exc
+    click.echo(
+        f"wrote {report.episodes} {kind} episodes ({report.files} files, {report.bytes / 1e6:.1f} MB) "
+        f"to {report.out_dir} in {report.seconds:.1f} s; truth: {report.truth_path}"
+    )
