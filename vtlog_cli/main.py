@@ -7,6 +7,7 @@ import click
 from vtlog import __version__
 from vtlog_cli.bench import bench
 from vtlog_cli.bench_convert import bench_convert
+from vtlog_cli.bench_decision import decision as bench_decision
 from vtlog_cli.bench_io import bench_io
 from vtlog_cli.bench_synth import bench_synth
 from vtlog_cli.convert_commands import convert, export
@@ -30,3 +31,4 @@ cli.add_command(export)
 bench.add_command(bench_convert)
 cli.add_command(synth)
 bench.add_command(bench_synth)
+bench.add_command(bench_decision)

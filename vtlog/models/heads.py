@@ -46,8 +46,11 @@ class GraspOutcomeHead(nn.Module):
         self.fused_dim = fused_dim
 
     def fuse(self, sequence_embeddings: list[Tensor]) -> Tensor:
-        """Concatenated (B, S*D) sequence embeddings -> fused embedding (B, fused_dim)."""
-        fused: Tensor = self.fusion(torch.cat(sequence_embeddings, dim=-1))
+        """Concatenated (B, S*D) sequence embeddings -> fused embedding (B, fused_dim), in fp32."""
+        joint = torch.cat(sequence_embeddings, dim=-1).float()
+        # The head is tiny: keep it in fp32 even under autocast, so bf16 rounding stays in the encoders.
+        with torch.autocast(device_type=joint.device.type, enabled=False):
+            fused: Tensor = self.fusion(joint)
         return fused
 
     def score(self, fused: Tensor, thresholds: Tensor) -> Tensor:
@@ -59,10 +62,11 @@ class GraspOutcomeHead(nn.Module):
                 f"thresholds must be (K,) or (B, K) with B={fused.shape[0]}, got {tuple(thresholds.shape)}"
             )
         k = thresholds.shape[1]
-        act = self.threshold(thresholds.to(fused.dtype)[..., None])
-        joint = torch.cat([repeat(fused, "b f -> b k f", k=k), act], dim=-1)
-        hidden = F.leaky_relu(self.fc2(F.leaky_relu(self.fc1(joint))))
-        logits: Tensor = self.out(hidden)
+        with torch.autocast(device_type=fused.device.type, enabled=False):
+            act = self.threshold(thresholds.float()[..., None])
+            joint = torch.cat([repeat(fused.float(), "b f -> b k f", k=k), act], dim=-1)
+            hidden = F.leaky_relu(self.fc2(F.leaky_relu(self.fc1(joint))))
+            logits: Tensor = self.out(hidden)
         return logits
 
 

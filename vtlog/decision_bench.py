@@ -1,0 +1,313 @@
+"""The threshold-decision benchmark: the reference way vs vtlog's way, same weights, same inputs.
+
+Reference way (as the paper's code does it): for each of the 13 candidate thresholds 4..16
+the whole network runs again, with the reference's explicit softmax attention, in fp32.
+vtlog's way: the four sequence embeddings are computed once per episode (fused SDPA
+attention) and all 13 candidates are scored in one batched call of the small head; in
+fp32 and under bf16 autocast.
+
+Random weights give near-constant predictions (every candidate 'safe', or none), which
+would make decision agreement meaningless; so episodes get varied brightness and
+contrast, and the head's output bias is calibrated once (before any timing, for all ways
+alike) so that the three classes are predicted about equally often over all candidates.
+
+Timings are repeatable only with a controlled allocator: glibc's default malloc returns
+activation buffers to the OS after each forward and faults them in again. `ALLOCATOR_ENV`
+must be in the environment before the process starts (the CLI re-executes itself with it).
+"""
+
+from __future__ import annotations
+
+import os
+import statistics
+import time
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import AbstractContextManager
+from dataclasses import dataclass
+from functools import partial
+
+import torch
+from torch import Tensor
+
+from vtlog.models import GraspOutcomeModel, build_grasp_model
+from vtlog.models.presets import GRASP_CLASS_NAMES, Family
+
+CANDIDATE_THRESHOLDS: tuple[float, ...] = tuple(float(t) for t in range(4, 17))
+SAFE_CLASS = GRASP_CLASS_NAMES.index("safe")
+# 32 MiB is glibc's largest mmap threshold; a huge trim threshold keeps freed memory mapped.
+ALLOCATOR_ENV: dict[str, str] = {
+    "MALLOC_MMAP_THRESHOLD_": "33554432",
+    "MALLOC_TRIM_THRESHOLD_": "68719476736",
+}
+
+Episode = tuple[Tensor, Tensor, Tensor, Tensor]
+
+
+def allocator_controlled() -> bool:
+    """Whether this process started with `ALLOCATOR_ENV` set."""
+    return all(os.environ.get(k) == v for k, v in ALLOCATOR_ENV.items())
+
+
+def decide_threshold(logits: Tensor, thresholds: Sequence[float]) -> float | None:
+    """The paper's rule: the average of the candidates predicted safe; None when none is."""
+    safe = [t for t, cls in zip(thresholds, logits.argmax(-1).tolist(), strict=True) if cls == SAFE_CLASS]
+    return sum(safe) / len(safe) if safe else None
+
+
+def make_episodes(model: GraspOutcomeModel, count: int, seed: int, device: str) -> list[Episode]:
+    """Random raw-pixel episodes (batch 1) with per-sequence brightness and contrast, so embeddings differ."""
+    g = torch.Generator().manual_seed(seed)
+    spec = model.spec
+    out: list[Episode] = []
+    for _ in range(count):
+        sequences = []
+        for geometry in (spec.visual, spec.tactile, spec.visual, spec.tactile):
+            w, h = geometry.image_size
+            level = 30 + 190 * torch.rand(1, generator=g)
+            contrast = 5 + 75 * torch.rand(1, generator=g)
+            frames = level + contrast * torch.randn(1, spec.num_frames, 3, h, w, generator=g)
+            sequences.append(frames.clamp(0, 255).to(device))
+        out.append((sequences[0], sequences[1], sequences[2], sequences[3]))
+    return out
+
+
+def _inputs(
+    model: GraspOutcomeModel, episode: Episode
+) -> tuple[Tensor | None, Tensor | None, Tensor | None, Tensor | None]:
+    pv, pt, sv, st = episode
+    visual, tactile = model.spec.uses_visual, model.spec.uses_tactile
+    return (pv if visual else None, pt if tactile else None, sv if visual else None, st if tactile else None)
+
+
+def reference_scores(model: GraspOutcomeModel, episode: Episode, thresholds: Tensor) -> Tensor:
+    """The reference way: the whole network for every candidate -> logits (K, 3)."""
+    inputs = _inputs(model, episode)
+    rows = []
+    for t in thresholds:
+        # The reference computes attention explicitly (softmax of q k^T); cnn_lstm has none.
+        if model.spec.family == "cnn_lstm":
+            fused = model.embed(*inputs)
+        else:
+            fused, _ = model.embed_with_attention(*inputs)
+        rows.append(model.score_thresholds(fused, t.reshape(1, 1))[0, 0])
+    return torch.stack(rows)
+
+
+def recompute_scores(model: GraspOutcomeModel, episode: Episode, thresholds: Tensor) -> Tensor:
+    """The reference's recompute-per-candidate pattern with vtlog's fused attention -> (K, 3)."""
+    inputs = _inputs(model, episode)
+    return torch.stack([model(*inputs, t.reshape(1))[0] for t in thresholds])
+
+
+def vtlog_scores(model: GraspOutcomeModel, episode: Episode, thresholds: Tensor) -> Tensor:
+    """vtlog's way: embed once, all candidates in one head call -> logits (K, 3)."""
+    fused = model.embed(*_inputs(model, episode))
+    return model.score_thresholds(fused, thresholds)[0]
+
+
+def calibrate_head(model: GraspOutcomeModel, fused: Tensor, thresholds: Tensor) -> dict[str, float]:
+    """Shift the output bias so each class wins about equally often; returns the class mix."""
+    with torch.inference_mode():
+        logits = model.score_thresholds(fused, thresholds)
+    with torch.no_grad():
+        bias = model.head.out.bias
+        # Centre each class's logits over all (episode, candidate) pairs: no class dominates.
+        bias.sub_(logits.float().mean(dim=(0, 1)).to(bias.dtype))
+    with torch.inference_mode():
+        classes = model.score_thresholds(fused, thresholds).argmax(-1).flatten()
+    return {name: float((classes == i).float().mean()) for i, name in enumerate(GRASP_CLASS_NAMES)}
+
+
+@dataclass(frozen=True)
+class DecisionBenchResult:
+    """Everything `vtlog bench decision` reports."""
+
+    family: str
+    preset: str
+    depth: int
+    embed_dim: int
+    num_heads: int
+    device: str
+    threads: int
+    allocator_controlled: bool
+    timed_episodes: int
+    repeats: int
+    agreement_episodes: int
+    reference_s: float
+    recompute_sdpa_s: float
+    vtlog_fp32_s: float
+    vtlog_bf16_s: float
+    max_diff_fp32: float
+    max_diff_bf16: float
+    agree_fp32: int
+    agree_bf16_timed: int
+    agree_bf16: int
+    class_mix: dict[str, float]
+    no_decision: int
+    distinct_decisions: int
+
+    @property
+    def speedup_fp32(self) -> float:
+        """Reference latency over vtlog fp32 latency."""
+        return self.reference_s / self.vtlog_fp32_s
+
+    @property
+    def speedup_bf16(self) -> float:
+        """Reference latency over vtlog bf16 latency."""
+        return self.reference_s / self.vtlog_bf16_s
+
+
+def _timed(fn: Callable[[], Tensor], device: str) -> tuple[float, Tensor]:
+    if device == "cuda":
+        torch.cuda.synchronize()
+    start = time.perf_counter()
+    out = fn()
+    if device == "cuda":
+        torch.cuda.synchronize()
+    return time.perf_counter() - start, out
+
+
+def _same(a: float | None, b: float | None) -> bool:
+    return (a is None and b is None) or (a is not None and b is not None and abs(a - b) < 1e-9)
+
+
+def run_decision_bench(
+    family: Family = "vivit",
+    preset: str = "paper",
+    episodes: int = 3,
+    repeats: int = 1,
+    agreement_episodes: int = 100,
+    device: str = "cpu",
+    seed: int = 0,
+    progress: Callable[[str], None] | None = None,
+) -> DecisionBenchResult:
+    """Time and compare the two ways on the same random model and inputs (see module doc)."""
+    say = progress or (lambda _msg: None)
+    torch.manual_seed(seed)
+    model = build_grasp_model(family, preset).eval().to(device)
+    size = model.spec.size
+    thresholds = torch.tensor(CANDIDATE_THRESHOLDS, device=device)
+
+    def bf16() -> AbstractContextManager[None]:
+        return torch.autocast(device_type=device, dtype=torch.bfloat16)
+
+    timed = make_episodes(model, episodes, seed, device)
+    extra = make_episodes(model, max(agreement_episodes - episodes, 0), seed + 1, device)
+    with torch.inference_mode():
+        say(f"embedding {len(timed) + len(extra)} episodes for calibration and bf16 agreement")
+        fused32 = torch.cat([model.embed(*_inputs(model, e)) for e in [*timed, *extra]])
+        with bf16():
+            fused16 = torch.cat([model.embed(*_inputs(model, e)) for e in [*timed, *extra]])
+    class_mix = calibrate_head(model, fused32, thresholds)
+
+    ref_times: list[float] = []
+    recompute_times: list[float] = []
+    fp32_times: list[float] = []
+    bf16_times: list[float] = []
+    max_diff_fp32 = max_diff_bf16 = 0.0
+    agree_fp32 = agree_bf16_timed = 0
+    with torch.inference_mode():
+        # Warm-up: first calls allocate buffers and pick kernels.
+        reference_scores(model, timed[0], thresholds)
+        vtlog_scores(model, timed[0], thresholds)
+        with bf16():
+            vtlog_scores(model, timed[0], thresholds)
+        for i, episode in enumerate(timed):
+            say(
+                f"episode {i + 1}/{len(timed)}: {repeats} x (reference, recompute-SDPA, vtlog fp32, vtlog bf16)"
+            )
+            for _ in range(repeats):
+                t_ref, ref = _timed(partial(reference_scores, model, episode, thresholds), device)
+                t_rec, _ = _timed(partial(recompute_scores, model, episode, thresholds), device)
+                recompute_times.append(t_rec)
+                t32, out32 = _timed(partial(vtlog_scores, model, episode, thresholds), device)
+                with bf16():
+                    t16, out16 = _timed(partial(vtlog_scores, model, episode, thresholds), device)
+                ref_times.append(t_ref)
+                fp32_times.append(t32)
+                bf16_times.append(t16)
+            max_diff_fp32 = max(max_diff_fp32, float((ref - out32).abs().max()))
+            max_diff_bf16 = max(max_diff_bf16, float((ref - out16.float()).abs().max()))
+            ref_decision = decide_threshold(ref, CANDIDATE_THRESHOLDS)
+            agree_fp32 += _same(ref_decision, decide_threshold(out32, CANDIDATE_THRESHOLDS))
+            agree_bf16_timed += _same(ref_decision, decide_threshold(out16, CANDIDATE_THRESHOLDS))
+        # bf16 vs fp32 over more episodes: vtlog's fp32 way is checked equal to the reference above.
+        logits32 = model.score_thresholds(fused32, thresholds)
+        with bf16():
+            logits16 = model.score_thresholds(fused16, thresholds).float()
+    decisions32 = [decide_threshold(x, CANDIDATE_THRESHOLDS) for x in logits32]
+    decisions16 = [decide_threshold(x, CANDIDATE_THRESHOLDS) for x in logits16]
+    return DecisionBenchResult(
+        family=family,
+        preset=preset,
+        depth=size.depth,
+        embed_dim=size.embed_dim,
+        num_heads=size.num_heads,
+        device=device,
+        threads=torch.get_num_threads(),
+        allocator_controlled=allocator_controlled(),
+        timed_episodes=len(timed),
+        repeats=repeats,
+        agreement_episodes=len(decisions32),
+        reference_s=statistics.median(ref_times),
+        recompute_sdpa_s=statistics.median(recompute_times),
+        vtlog_fp32_s=statistics.median(fp32_times),
+        vtlog_bf16_s=statistics.median(bf16_times),
+        max_diff_fp32=max_diff_fp32,
+        max_diff_bf16=max_diff_bf16,
+        agree_fp32=agree_fp32,
+        agree_bf16_timed=agree_bf16_timed,
+        agree_bf16=sum(_same(a, b) for a, b in zip(decisions32, decisions16, strict=True)),
+        class_mix=class_mix,
+        no_decision=sum(d is None for d in decisions32),
+        distinct_decisions=len({d for d in decisions32 if d is not None}),
+    )
+
+
+def format_report(result: DecisionBenchResult, command: str) -> Iterator[str]:
+    """The human-readable table of a result, line by line."""
+    r = result
+    size = (
+        f"D={r.embed_dim}, {r.depth} layers, {r.num_heads} heads"
+        if r.family != "cnn_lstm"
+        else "ResNet18+LSTM"
+    )
+    alloc = "controlled (" + ", ".join(f"{k}={v}" for k, v in ALLOCATOR_ENV.items()) + ")"
+    yield f"$ {command}"
+    yield (
+        f"model {r.family}, preset {r.preset} ({size}); {len(CANDIDATE_THRESHOLDS)} candidates "
+        f"{CANDIDATE_THRESHOLDS[0]:g}..{CANDIDATE_THRESHOLDS[-1]:g}; device {r.device}, {r.threads} threads; "
+        f"allocator {alloc if r.allocator_controlled else 'NOT controlled (timings less repeatable)'}"
+    )
+    yield f"timed: {r.timed_episodes} episodes x {r.repeats} repeats (median per decision)"
+    yield ""
+    rows = [
+        ("reference: network recomputed per candidate, fp32", r.reference_s, 1.0),
+        (
+            "recompute per candidate with vtlog's SDPA attention, fp32",
+            r.recompute_sdpa_s,
+            r.reference_s / r.recompute_sdpa_s,
+        ),
+        ("vtlog: embed once + 1 batched head call, fp32", r.vtlog_fp32_s, r.speedup_fp32),
+        ("vtlog: embed once + 1 batched head call, bf16 autocast", r.vtlog_bf16_s, r.speedup_bf16),
+    ]
+    yield f"{'way':<58}{'s / decision':>14}{'speed-up':>11}"
+    for name, seconds, ratio in rows:
+        yield f"{name:<58}{seconds:>14.4f}{ratio:>10.1f}x"
+    yield ""
+    yield f"largest |logit difference| vs reference: fp32 {r.max_diff_fp32:.2e}, bf16 {r.max_diff_bf16:.2e}"
+    yield (
+        f"decision agreement with the reference ({r.timed_episodes} timed episodes): "
+        f"fp32 {r.agree_fp32}/{r.timed_episodes}, bf16 {r.agree_bf16_timed}/{r.timed_episodes}"
+    )
+    pct = 100.0 * r.agree_bf16 / max(r.agreement_episodes, 1)
+    yield f"bf16 vs fp32 decisions over {r.agreement_episodes} episodes: {r.agree_bf16}/{r.agreement_episodes} ({pct:.1f}%)"
+    mix = ", ".join(f"{k} {100 * v:.0f}%" for k, v in r.class_mix.items())
+    yield (
+        f"random weights, head bias calibrated so classes are mixed: {mix} of (episode, candidate) pairs; "
+        f"{r.no_decision} episodes without a safe candidate; {r.distinct_decisions} distinct decisions"
+    )
+    yield (
+        "reference = the paper code's pattern: whole network per candidate with explicit softmax attention; "
+        "row 2 isolates the attention kernel; vtlog's head and fusion run in fp32 under bf16 autocast"
+    )
