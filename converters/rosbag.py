@@ -34,6 +34,7 @@ from vtlog.episode_writer import EpisodeWriter
 from vtlog.errors import SourceFormatError
 
 NAME = "rosbag"
+SEARCH_DEPTH = 3  # folder levels searched for bags below a source folder
 ROLE_TOPICS = {
     "gelsight": contract.GELSIGHT_IMAGE,
     "camera_color": contract.REALSENSE_COLOR,
@@ -62,9 +63,21 @@ def _bags(src: Path) -> list[Path]:
         return [src]
     if src.is_file() and src.suffix in (".mcap", ".db3") and _is_ros2_bag(src.parent):
         return [src.parent]
+    found: list[Path] = []
     if src.is_dir():
-        return [p for p in sorted(src.iterdir()) if p.name not in IGNORED_ROOT_NAMES and _is_bag(p)]
-    return []
+        _find_bags(src, SEARCH_DEPTH, found)
+    return found
+
+
+def _find_bags(folder: Path, depth: int, found: list[Path]) -> None:
+    # Depth-limited: detection must stay cheap on image datasets with 100,000 files.
+    for child in sorted(folder.iterdir()):
+        if child.name in IGNORED_ROOT_NAMES or child.name.startswith("."):
+            continue
+        if _is_bag(child):
+            found.append(child)
+        elif depth > 1 and child.is_dir():
+            _find_bags(child, depth - 1, found)
 
 
 def _stamp(message: Any, fallback: int) -> int:
