@@ -18,7 +18,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from converters import CONVERTER_VERSION, Converter, EpisodeSource, detect_format, get_converter, get_exporter
-from converters.base import ConvertedEpisode
+from converters.base import ConvertedEpisode, check_image, image_format_of
 from vtlog.episode import Episode
 from vtlog.errors import SourceFormatError, VtlogError
 from vtlog.manifest import ManifestEntry, read_manifest, write_manifest
@@ -265,3 +265,23 @@ def iter_failures(summary: ConversionSummary) -> Iterable[str]:
     """Failure lines for display."""
     for failure in summary.failed:
         yield f"{failure.episode}: {failure.message}"
+
+
+def _read_and_check(root: str, files: tuple[str, ...]) -> int:
+    for name in files:
+        path = Path(root) / name
+        check_image(path.read_bytes(), image_format_of(name), path)
+    return len(files)
+
+
+def read_and_check_sources(sources: Sequence[str | Path], fmt: str | None = None, *, jobs: int = 2) -> int:
+    """The conversion floor: read every image file of every planned episode and check it
+    decodes, in `jobs` processes, one episode per task as `convert_sources` does; returns the
+    number of images. For file-per-frame formats (li2018-slip, gtlidar-fruit)."""
+    planned = [source for _, source in plan_sources(sources, fmt) if not source.problem]
+    if any(source.format == "rosbag" for source in planned):
+        raise VtlogError("the read-and-check floor is defined for file-per-frame datasets, not bags")
+    if jobs == 1:
+        return sum(_read_and_check(s.root, s.files) for s in planned)
+    with ProcessPoolExecutor(max_workers=jobs) as pool:
+        return sum(pool.map(_read_and_check, [s.root for s in planned], [s.files for s in planned]))

@@ -96,3 +96,11 @@ def test_cli_keep_going_converts_the_rest_and_exits_non_zero(tmp_path: Path) -> 
         cli, ["export", str(tmp_path / "out"), "-o", str(tmp_path / "back"), "--format", "li2018-slip"]
     )
     assert exported.exit_code == 1 and "holds no li2018-slip episodes" in exported.output
+
+
+def test_bench_convert_prints_both_times_and_the_ratio(tmp_path: Path) -> None:
+    src = make_fruit_dataset(tmp_path / "fruit", {"apple": 2})
+    result = CliRunner().invoke(cli, ["bench", "convert", str(src), "--jobs", "2"])
+    assert result.exit_code == 0, result.output
+    assert "floor (read + decode-check every image)" in result.output
+    assert "240 images" in result.output and "ratio convert / floor:" in result.output
