@@ -232,6 +232,45 @@ class EpisodeWriter:
             topic, message, capture_ns=capture_ns, log_ns=log_ns, publish_ns=publish_ns, sequence=sequence
         )
 
+    def copy_from(self, source: Path, *, exclude_topics: frozenset[str] = frozenset()) -> int:
+        """Copy every message (bytes, times, sequence), metadata record and attachment of an
+        existing episode into this one, except `exclude_topics`; returns messages copied.
+        Used to write a replayed or annotated copy without touching the input."""
+        from mcap.reader import SeekingReader
+
+        from vtlog.mcap_io import translated_errors
+
+        writer = self._require_open()
+        copied = 0
+        with translated_errors(source), source.open("rb") as stream:
+            reader = SeekingReader(stream)
+            for record in reader.iter_metadata():
+                self.add_metadata(record.name, dict(record.metadata))
+            for attachment in reader.iter_attachments():
+                writer.add_attachment(attachment.create_time, attachment.log_time, attachment.name,
+                                      attachment.media_type, attachment.data)  # fmt: skip
+            for schema, channel, message in reader.iter_messages(log_time_order=False):
+                if channel.topic in exclude_topics:
+                    continue
+                channel_id = self._channels.get(channel.topic)
+                if channel_id is None:
+                    schema_id = 0
+                    if schema is not None:
+                        schema_id = self._schemas.get(schema.name, 0)
+                        if not schema_id:
+                            schema_id = writer.register_schema(schema.name, schema.encoding, schema.data)
+                            self._schemas[schema.name] = schema_id
+                    channel_id = writer.register_channel(channel.topic, channel.message_encoding, schema_id,
+                                                         dict(channel.metadata))  # fmt: skip
+                    self._channels[channel.topic] = channel_id
+                writer.add_message(
+                    channel_id, message.log_time, message.data, message.publish_time, message.sequence
+                )
+                self._sequences[channel.topic] = max(self._sequences.get(channel.topic, 0), message.sequence)
+                copied += 1
+        self.message_count += copied
+        return copied
+
     def add_metadata(self, name: str, values: Mapping[str, str]) -> None:
         """Store per-episode facts as an MCAP metadata record (keys sorted for determinism)."""
         writer = self._require_open()

@@ -12,6 +12,7 @@ from vtlog_cli.bench_io import bench_io
 from vtlog_cli.bench_synth import bench_synth
 from vtlog_cli.convert_commands import convert, export
 from vtlog_cli.episode_commands import info, recover, validate
+from vtlog_cli.replay_command import replay
 from vtlog_cli.synth_command import synth
 
 
@@ -32,3 +33,4 @@ bench.add_command(bench_convert)
 cli.add_command(synth)
 bench.add_command(bench_synth)
 bench.add_command(bench_decision)
+cli.add_command(replay)

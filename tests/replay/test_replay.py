@@ -1,0 +1,156 @@
+"""`vtlog replay`: batched sweep = per-threshold calls, annotated copies that validate and open
+in Rerun, inputs untouched, bad episodes skipped, mismatched checkpoints refused."""
+
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from click.testing import CliRunner
+
+from tests.episode_factory import write_test_episode
+from vtlog import contract
+from vtlog.decision import RULES, decide
+from vtlog.episode import Episode
+from vtlog.errors import CheckpointError
+from vtlog.models import InputGeometry, build_grasp_model, checkpoint_config, save_checkpoint
+from vtlog.replay import _tensors, replay_episodes, sweep
+from vtlog.validation import validate_episode
+from vtlog_cli.main import cli
+
+OBJECTS = ["apple", "lemon", "orange", "plum", "tomato"]
+CANDIDATES = np.arange(4.0, 17.0)
+
+
+@pytest.fixture(scope="module")
+def checkpoint(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    torch.manual_seed(0)
+    model = build_grasp_model("vivit", "tiny", "visual_tactile", object_classes=OBJECTS)
+    path = tmp_path_factory.mktemp("ckpt") / "vivit_tiny"
+    save_checkpoint(model, checkpoint_config(model), path)
+    return path
+
+
+@pytest.fixture(scope="module")
+def episodes(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    folder = tmp_path_factory.mktemp("episodes")
+    for seed in range(3):
+        write_test_episode(folder / f"ep{seed}.mcap", frames_per_phase=30, seed=seed, with_depth=False)
+    return folder
+
+
+def test_batched_sweep_equals_per_threshold_calls(checkpoint: Path, episodes: Path) -> None:
+    from vtlog.replay import load_replay_model
+
+    model, _ = load_replay_model(checkpoint, "cpu")
+    inputs = _tensors(Episode.open(episodes / "ep0.mcap"), model, "cpu")
+    batched, _, _ = sweep(model, inputs, CANDIDATES, "fp32")
+    with torch.inference_mode():
+        single = np.stack([
+            torch.softmax(model(inputs["pinch_visual"], inputs["pinch_tactile"], inputs["slide_visual"],
+                                inputs["slide_tactile"], torch.tensor([t]))[0], -1).numpy()
+            for t in CANDIDATES
+        ])  # fmt: skip
+    np.testing.assert_allclose(batched, single, atol=1e-5)
+    for rule in RULES:
+        assert decide(rule, CANDIDATES, batched) == decide(rule, CANDIDATES, single)
+
+
+def test_replay_writes_valid_annotated_copies_and_leaves_inputs_alone(
+    checkpoint: Path, episodes: Path, tmp_path: Path
+) -> None:
+    before = {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in episodes.glob("*.mcap")}
+    out = tmp_path / "out"
+    result = replay_episodes(
+        [episodes], model=str(checkpoint), out_dir=out, thresholds=CANDIDATES, progress=False
+    )
+    assert len(result.episodes) == 3 and not result.failures
+    after = {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in episodes.glob("*.mcap")}
+    assert before == after
+    for replay in result.episodes:
+        assert replay.output is not None
+        report = validate_episode(replay.output)
+        assert report.ok, report.problems
+        copy, original = Episode.open(replay.output), Episode.open(replay.episode)
+        [decision] = copy.decisions()
+        assert list(decision.candidate_thresholds) == CANDIDATES.tolist()
+        assert len(decision.scores) == 13
+        assert decision.rule == "interval" and decision.model == "vivit"
+        assert decision.decided == (replay.decisions["interval"] is not None)
+        assert decision.predicted_object_class in OBJECTS and len(decision.object_class_scores) == 5
+        assert [f.data for f in copy.frames("gelsight")] == [f.data for f in original.frames("gelsight")]
+        assert copy.message_count == original.message_count + 1
+
+
+def test_replayed_copy_opens_in_rerun_with_the_decision(
+    checkpoint: Path, episodes: Path, tmp_path: Path
+) -> None:
+    rerun_chunk = pytest.importorskip("rerun.chunk")
+    result = replay_episodes(
+        [episodes / "ep1.mcap"],
+        model=str(checkpoint),
+        out_dir=tmp_path,
+        thresholds=CANDIDATES,
+        progress=False,
+    )
+    entities = {}
+    for chunk in rerun_chunk.McapReader(str(result.episodes[0].output)).stream().to_chunks():
+        entities.setdefault(str(chunk.entity_path), set()).update(chunk.to_record_batch().schema.names)
+    assert "vtlog.ReplayDecision:message" in entities[contract.REPLAY_DECISION]
+    assert "EncodedImage:blob" in entities[contract.GELSIGHT_IMAGE]
+
+
+def test_bad_episodes_are_skipped_and_reported(checkpoint: Path, episodes: Path, tmp_path: Path) -> None:
+    mixed = tmp_path / "mixed"
+    mixed.mkdir()
+    write_test_episode(mixed / "good.mcap", frames_per_phase=30, with_depth=False)
+    write_test_episode(mixed / "short.mcap", frames_per_phase=12, with_depth=False)
+    (mixed / "broken.mcap").write_bytes((mixed / "good.mcap").read_bytes()[:5000])
+    outcome = CliRunner().invoke(
+        cli, ["replay", str(mixed), "--model", str(checkpoint), "-o", str(tmp_path / "o")]
+    )
+    assert outcome.exit_code == 1
+    assert "replayed 1 episodes" in outcome.output
+    assert "short.mcap" in outcome.output and "needs at least 22" in outcome.output
+    assert "broken.mcap" in outcome.output and "truncated" in outcome.output
+    assert (tmp_path / "o" / "report.md").is_file()
+    assert "Skipped episodes" in (tmp_path / "o" / "report.md").read_text()
+
+
+def test_checkpoint_with_other_input_sizes_is_refused(episodes: Path, tmp_path: Path) -> None:
+    model = build_grasp_model("vivit", "tiny", tactile=InputGeometry((160, 120), (16, 12)))
+    path = tmp_path / "small_tactile"
+    save_checkpoint(model, checkpoint_config(model), path)
+    with pytest.raises(
+        CheckpointError, match=r"gelsight frames are 200x150 but the checkpoint takes 160x120"
+    ):
+        replay_episodes(
+            [episodes / "ep0.mcap"], model=str(path), out_dir=None, thresholds=CANDIDATES, progress=False
+        )
+
+
+def test_family_without_a_trained_checkpoint_says_how_to_get_one(
+    episodes: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setenv("VTLOG_HOME", str(tmp_path / "home"))
+    outcome = CliRunner().invoke(
+        cli, ["replay", str(episodes), "--model", "timesformer", "-o", str(tmp_path / "o")]
+    )
+    assert outcome.exit_code == 1
+    assert "no trained timesformer checkpoint" in outcome.output and "vtlog train" in outcome.output
+    assert "--checkpoint" in outcome.output
+
+
+def test_replay_cli_report(checkpoint: Path, episodes: Path, tmp_path: Path) -> None:
+    out = tmp_path / "o"
+    outcome = CliRunner().invoke(
+        cli, ["replay", str(episodes), "--model", str(checkpoint), "-o", str(out), "--rule", "paper"]
+    )
+    assert outcome.exit_code == 0, outcome.output
+    report = (out / "report.md").read_text()
+    assert "| apple | 3 |" in report
+    lines = (out / "decisions.csv").read_text().splitlines()
+    assert len(lines) == 4 and lines[0].startswith("episode_id,object_class")

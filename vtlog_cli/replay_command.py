@@ -1,0 +1,111 @@
+"""`vtlog replay`: the robot's safe-force decision reproduced offline on recorded episodes."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import click
+
+from vtlog.decision import DEFAULT_MARGIN, RULES, parse_thresholds
+from vtlog.errors import VtlogError
+from vtlog_cli.errors import reported_errors
+
+
+@click.command()
+@click.argument("data", nargs=-1, required=True, type=click.Path(path_type=Path))
+@click.option(
+    "--model",
+    "model",
+    required=True,
+    help="Model family (vivit, timesformer, cnn_lstm: the most recent checkpoint vtlog trained) or a checkpoint path.",
+)
+@click.option(
+    "--checkpoint", type=click.Path(path_type=Path), help="Checkpoint to use (overrides the family's latest)."
+)
+@click.option(
+    "-o",
+    "--output",
+    "out_dir",
+    type=click.Path(path_type=Path, file_okay=False),
+    default=Path("replay-out"),
+    show_default=True,
+    help="Folder for the replayed episode copies and the report.",
+)
+@click.option(
+    "--thresholds",
+    default="4:16:1",
+    show_default=True,
+    help="Candidate thresholds: start:stop:step (inclusive) or a list 4,5,6.5.",
+)
+@click.option(
+    "--rule",
+    type=click.Choice(RULES),
+    default="interval",
+    show_default=True,
+    help="Decision rule written to /replay/decision (the report compares both).",
+)
+@click.option(
+    "--margin",
+    type=float,
+    default=DEFAULT_MARGIN,
+    show_default=True,
+    help="interval rule: no decision when the safe run's mean p(safe) is below this.",
+)
+@click.option("--device", type=click.Choice(["cpu", "cuda"]), default="cpu", show_default=True)
+@click.option("--precision", type=click.Choice(["fp32", "bf16"]), default="fp32", show_default=True)
+@click.option(
+    "--jobs", type=int, default=1, show_default=True, help="Worker processes (each loads the model)."
+)
+@click.option(
+    "--truth",
+    type=click.Path(path_type=Path, dir_okay=False),
+    help="A simulator truth sidecar (vtlog_truth.json) to score decisions against; found automatically through the conversion manifest.",
+)
+@click.option("--force", is_flag=True, help="Replace replayed copies that already exist in OUTPUT.")
+def replay(
+    data: tuple[Path, ...], model: str, checkpoint: Path | None, out_dir: Path, thresholds: str, rule: str,
+    margin: float, device: str, precision: str, jobs: int, truth: Path | None, force: bool,
+) -> None:  # fmt: skip
+    """Replay episodes through a trained grasp model: decisions, report, annotated copies."""
+    from vtlog.replay import replay_episodes
+    from vtlog.replay_report import write_report
+
+    try:
+        candidates = parse_thresholds(thresholds)
+    except ValueError as err:
+        raise click.BadParameter(str(err), param_hint="--thresholds") from err
+    with reported_errors():
+        result = replay_episodes(
+            list(data), model=model, checkpoint=str(checkpoint) if checkpoint else None, out_dir=out_dir,
+            thresholds=candidates, rule=rule, margin=margin, device=device, precision=precision, jobs=jobs,
+            overwrite=force,
+        )  # fmt: skip
+        if not result.episodes and not result.failures:
+            raise VtlogError("no episodes to replay")
+        summary = write_report(result, out_dir, truth)
+    overall = summary.overall
+    click.echo(
+        f"replayed {len(result.episodes)} episodes with {Path(result.checkpoint)} ({result.model}, {rule} rule)"
+    )
+    if overall.get("outcome_accuracy") is not None:
+        click.echo(f"  outcome accuracy at the recorded threshold: {100 * overall['outcome_accuracy']:.1f}%")
+    if "success" in overall:
+        s = overall["success"]
+        click.echo(
+            f"  grasp success vs truth: paper rule {100 * s['paper']['success']:.1f}%, interval rule "
+            f"{100 * s['interval']['success']:.1f}%, best fixed threshold {s['best_fixed']['threshold']:g}: "
+            f"{100 * s['best_fixed']['success']:.1f}%"
+        )
+    click.echo(
+        f"  median decision latency {overall['median_latency_ms']:.1f} ms"
+        if overall.get("median_latency_ms")
+        else ""
+    )
+    click.echo(
+        f"  report: {out_dir / 'report.md'}  (also decisions.csv, report.json); episodes: {out_dir / 'episodes'}"
+    )
+    for failure in result.failures:
+        click.echo(f"skipped {failure.episode}: {failure.reason}", err=True)
+    if result.failures:
+        sys.exit(1)
