@@ -13,11 +13,12 @@ from vtlog.sim.bench import run_synth_benchmark
 @click.option("--episodes", default=12, show_default=True, type=click.IntRange(min=1))
 @click.option("--jobs", default=2, show_default=True, type=click.IntRange(min=1))
 @click.option("--seed", default=0, show_default=True)
-def bench_synth(kind: str, episodes: int, jobs: int, seed: int) -> None:
+@click.option("--repeats", default=3, show_default=True, type=click.IntRange(min=1), help="Interleaved runs.")
+def bench_synth(kind: str, episodes: int, jobs: int, seed: int, repeats: int) -> None:
     """Time encoding pre-rendered frames vs the full synth; print both and the ratio."""
     click.echo("vtlog bench synth: (a) encode+write pre-rendered frames, (b) full synth, same pool")
     try:
-        result = run_synth_benchmark(kind=kind, episodes=episodes, jobs=jobs, seed=seed)
+        result = run_synth_benchmark(kind=kind, episodes=episodes, jobs=jobs, seed=seed, repeats=repeats)
     except VtlogError as exc:
         raise click.ClickException(str(exc)) from exc
     click.echo(result.table())

@@ -16,7 +16,6 @@ from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
-import cv2
 import numpy as np
 import numpy.typing as npt
 
@@ -41,6 +40,7 @@ class SynthBenchResult:
     frames: int
     floor_s: float
     synth_s: float
+    repeats: int = 1
 
     @property
     def ratio(self) -> float:
@@ -49,7 +49,8 @@ class SynthBenchResult:
     def table(self) -> str:
         """The result as a small text table."""
         rows = [
-            f"kind {self.kind}, {self.episodes} episodes, {self.frames} image files, {self.jobs} workers",
+            f"kind {self.kind}, {self.episodes} episodes, {self.frames} image files, {self.jobs} workers, "
+            f"median of {self.repeats} interleaved runs",
             f"(a) encode+write pre-rendered frames: {self.floor_s:8.2f} s",
             f"(b) full synth (render+encode+write): {self.synth_s:8.2f} s",
             f"ratio b/a: {self.ratio:.2f} (rendering adds {100 * (self.ratio - 1):.0f}%; target <= 50%)",
@@ -71,12 +72,12 @@ def _sample_frames(kind: str, seed: int) -> list[Frames]:
         for slip_job in slip_writer.plan(classes, 2, seed):
             rng = np.random.default_rng(seed)
             inst = slip_job.instance
-            scene = Scene(inst, rng, gel_size=(320, 240), gel_output=(640, 480), backdrop="light")
+            scene = Scene(inst, rng, gel_size=slip_writer.SLIP_GEL_RENDER, backdrop="light")
             action = scene.render("lift", lift_window_states(inst, scene.contact_centre, slip_job.closure_mm))
             frames = []
             for cam, gel in zip(action.camera, action.gelsight, strict=True):
-                lab = np.asarray(cv2.cvtColor(gel, cv2.COLOR_BGR2Lab), np.uint8)
-                frames += [(".jpg", cam), (".jpg", gel), (".jpg", lab)]
+                gel_big, lab_big = slip_writer.gelsight_streams(gel)
+                frames += [(".jpg", cam), (".jpg", gel_big), (".jpg", lab_big)]
             samples.append(frames)
     else:
         raise SimulatorError(f"bench synth supports kinds fruit and slip, not {kind!r}")
@@ -94,20 +95,35 @@ def _encode_episode(args: tuple[int, str]) -> int:
 
 
 def run_synth_benchmark(
-    kind: str = "fruit", episodes: int = 12, jobs: int = 2, seed: int = 0
+    kind: str = "fruit", episodes: int = 12, jobs: int = 2, seed: int = 0, repeats: int = 3
 ) -> SynthBenchResult:
-    """Time (a) encoding pre-rendered frames and (b) the full synth, with the same pool size."""
+    """Time (a) encoding pre-rendered frames and (b) the full synth, with the same pool size.
+
+    The two are interleaved ``repeats`` times and the medians reported, so a busy machine
+    slows both alike.
+    """
     _FRAMES[:] = _sample_frames(kind, seed)
     work = Path(tempfile.mkdtemp(prefix="vtlog-bench-synth-"))
+    floors: list[float] = []
+    synths: list[float] = []
+    counts: list[int] = []
     try:
         context = multiprocessing.get_context("fork")
-        started = time.perf_counter()
-        with ProcessPoolExecutor(max_workers=jobs, mp_context=context) as pool:
-            counts = list(pool.map(_encode_episode, [(i, str(work / "floor")) for i in range(episodes)]))
-        floor_s = time.perf_counter() - started
-        report = synthesize(kind, work / "synth", episodes=episodes, jobs=jobs, seed=seed, progress=False)
-        synth_s = report.seconds
+        for rep in range(repeats):
+            started = time.perf_counter()
+            with ProcessPoolExecutor(max_workers=jobs, mp_context=context) as pool:
+                tasks = [(i, str(work / f"floor{rep}")) for i in range(episodes)]
+                counts = list(pool.map(_encode_episode, tasks))
+            floors.append(time.perf_counter() - started)
+            shutil.rmtree(work / f"floor{rep}", ignore_errors=True)
+            out = work / f"synth{rep}"
+            started = time.perf_counter()
+            synthesize(kind, out, episodes=episodes, jobs=jobs, seed=seed, progress=False)
+            synths.append(time.perf_counter() - started)
+            shutil.rmtree(out, ignore_errors=True)
     finally:
         shutil.rmtree(work, ignore_errors=True)
         _FRAMES.clear()
-    return SynthBenchResult(kind, episodes, jobs, sum(counts), floor_s, synth_s)
+    return SynthBenchResult(
+        kind, episodes, jobs, sum(counts), float(np.median(floors)), float(np.median(synths)), repeats
+    )

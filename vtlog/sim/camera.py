@@ -10,6 +10,7 @@ carries the glowing GelSight pad). cv2 blits only, no per-pixel Python.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import Literal
 
@@ -51,101 +52,25 @@ class CameraFrame:
 class CameraRenderer:
     """Renders the camera frames of one episode."""
 
-    def __init__(self, instance: ObjectInstance, rng: np.random.Generator, backdrop: Backdrop = "dark"):
+    def __init__(
+        self,
+        instance: ObjectInstance,
+        rng: np.random.Generator,
+        backdrop: Backdrop = "dark",
+        setup_seed: int | None = None,
+    ):
         self.instance = instance
         self.backdrop = backdrop
-        self._background = self._make_background(rng)
-        self._sprite, self._mask, self._relief = self._make_sprite(rng)
+        # The setup (backdrop, noise) belongs to a session, the sprite to the object: both are
+        # cached per process, keyed by seeds, so reuse never changes a pixel.
+        setup = int(rng.integers(0, 2**31 - 1)) if setup_seed is None else setup_seed
+        self._background, self._noise = _camera_setup(backdrop, setup)
+        self._sprite, self._mask, self._relief = _sprite(instance)
         jitter = instance.placement_jitter_mm
         self._centre = (WIDTH / 2 + jitter[0] * PX_PER_MM, HEIGHT * 0.5 + jitter[1] * PX_PER_MM)
-        self._noise_pos = [
-            np.clip(rng.normal(0.0, 1.3, (HEIGHT, WIDTH, 3)), 0, 255).astype(np.uint8) for _ in range(2)
-        ]
-        self._noise_neg = [
-            np.clip(rng.normal(0.0, 1.3, (HEIGHT, WIDTH, 3)), 0, 255).astype(np.uint8) for _ in range(2)
-        ]
         self._rng = rng
         self._finger_colour = (95, 96, 102) if backdrop == "dark" else (38, 36, 36)
         self._finger_y = self._centre[1] + float(rng.normal(0.0, 4.0))
-
-    def _make_background(self, rng: np.random.Generator) -> ByteImage:
-        ys, xs = np.mgrid[0:HEIGHT, 0:WIDTH].astype(np.float32)
-        u = xs / WIDTH - 0.5
-        v = ys / HEIGHT - 0.5
-        if self.backdrop == "dark":
-            tone = 26.0 + float(rng.normal(0.0, 3.0))
-            base = tone * (1.0 - 0.6 * (u**2 + v**2)) + 6.0 * v
-            img = np.repeat(base[..., None], 3, axis=2)
-            img[..., 0] += 4.0  # a cool studio tint
-            table = ys > HEIGHT * (0.82 + 0.02 * float(rng.normal()))
-            img[table] = img[table] * 0.6 + np.array([60.0, 66.0, 72.0], np.float32) * 0.4
-        else:
-            tone = 222.0 + float(rng.normal(0.0, 4.0))
-            base = tone - 30.0 * (u + 0.5) * (v + 0.5) - 25.0 * (u**2 + v**2)
-            img = np.repeat(base[..., None], 3, axis=2)
-            img[..., 2] -= 6.0
-        grain = surface_texture("smooth", (HEIGHT, WIDTH), 1.0, rng)
-        img += 2.0 * grain[..., None]
-        return np.asarray(np.clip(img, 0, 255), np.uint8)
-
-    def _make_sprite(self, rng: np.random.Generator) -> tuple[ByteImage, ByteImage, FloatImage]:
-        inst = self.instance
-        w = max(round(inst.size_mm[0] * PX_PER_MM), 8)
-        h = max(round(inst.size_mm[1] * PX_PER_MM), 8)
-        ys, xs = np.mgrid[0:h, 0:w].astype(np.float32)
-        u = (xs + 0.5) / w * 2 - 1
-        v = (ys + 0.5) / h * 2 - 1
-        shape = inst.shape
-        if shape in ("sphere", "ellipsoid"):
-            inside = u * u + v * v <= 1.0
-            nz = np.sqrt(np.clip(1.0 - u * u - v * v, 0.0, 1.0))
-            nx, ny = u, v
-        elif shape == "elongated":
-            # Banana: curved, tapering band; centre line bends with the square of the length.
-            bend = 0.55 * (v * v - 0.35)
-            half = 0.5 * (1.0 - v**8) + 0.02
-            uu = (u - bend) / half
-            inside = (np.abs(uu) <= 1.0) & (np.abs(v) < 0.98)
-            nz = np.sqrt(np.clip(1.0 - uu * uu, 0.0, 1.0))
-            nx, ny = uu, 0.2 * v
-        elif shape == "bottle":
-            neck = np.where(v < -0.45, 0.35 + 0.65 * np.clip((v + 0.75) / 0.3, 0.0, 1.0), 1.0)
-            uu = u / neck
-            inside = (np.abs(uu) <= 1.0) & (v > -1.0)
-            nz = np.sqrt(np.clip(1.0 - uu * uu, 0.0, 1.0))
-            nx, ny = uu, np.zeros_like(v)
-        elif shape == "cup":
-            taper = 0.82 + 0.18 * (1 - v) / 2
-            uu = u / taper
-            inside = np.abs(uu) <= 1.0
-            nz = np.sqrt(np.clip(1.0 - uu * uu, 0.0, 1.0))
-            nx, ny = uu, np.zeros_like(v)
-        elif shape == "can":
-            inside = (np.abs(u) <= 1.0) & (np.abs(v) <= 1.0)
-            nz = np.sqrt(np.clip(1.0 - u * u, 0.0, 1.0))
-            nx, ny = u, np.zeros_like(v)
-        else:  # box: a face towards the camera, a lit top strip
-            inside = (np.abs(u) <= 1.0) & (np.abs(v) <= 1.0)
-            nz = np.where(v < -0.85, 0.6, 0.9).astype(np.float32)
-            nx, ny = np.zeros_like(u), np.where(v < -0.85, -0.8, 0.0).astype(np.float32)
-        # Light from the upper left and a little from the camera.
-        light = np.array([-0.4, -0.5, 0.77], np.float32)
-        lambert = np.clip(nx * light[0] + ny * light[1] + nz * light[2], 0.0, 1.0)
-        shade = 0.3 + 0.75 * lambert
-        texture = surface_texture(inst.texture, (h, w), 2.0, np.random.default_rng(inst.texture_seed + 1))
-        amp = 0.06 if inst.texture != "printed" else 0.1
-        colour = np.array(inst.colour_bgr, np.float32)
-        img = colour[None, None, :] * (shade * (1.0 + amp * texture))[..., None]
-        if inst.category == "fruit" and inst.ripeness > 0.6:
-            # Riper fruit shows darker blotches.
-            blot = np.clip(surface_texture("smooth", (h, w), 6.0, rng), 0.0, None)
-            img *= (1.0 - 0.12 * (inst.ripeness - 0.6) * blot)[..., None]
-        spec = np.exp(-((nx + 0.35) ** 2 + (ny + 0.45) ** 2) / 0.03) * (nz > 0.2)
-        gloss = 0.15 if inst.texture in ("hairy", "dimpled") else 0.55
-        img += (255.0 * gloss * spec)[..., None]
-        relief = (inst.size_mm[2] / 2.0) * nz.astype(np.float32)
-        mask = inside.astype(np.uint8) * 255
-        return np.clip(img, 0, 255).astype(np.uint8), mask, relief
 
     def _object_rect(self, frame: CameraFrame) -> tuple[int, int, int, int, int]:
         squeeze = max(0.0, frame.squeeze_mm) * SQUEEZE_GAIN
@@ -228,8 +153,8 @@ class CameraRenderer:
             if is_gel:
                 cv2.rectangle(img, pad, corner, (120, 255, 120), 2)
         k = int(self._rng.integers(0, 2))
-        cv2.add(img, self._noise_pos[k], dst=img)
-        cv2.subtract(img, self._noise_neg[1 - k], dst=img)
+        cv2.add(img, self._noise[k], dst=img)
+        cv2.subtract(img, self._noise[1 - k], dst=img)
         return img
 
     def render_depth(self, frame: CameraFrame) -> DepthImage:
@@ -245,3 +170,101 @@ class CameraRenderer:
         for poly, _ in self._finger_polygons(frame):
             cv2.fillConvexPoly(depth, poly, (int(OBJECT_DISTANCE_MM - 30),))
         return depth
+
+
+def _make_background(backdrop: Backdrop, rng: np.random.Generator) -> ByteImage:
+    ys, xs = np.mgrid[0:HEIGHT, 0:WIDTH].astype(np.float32)
+    u = xs / WIDTH - 0.5
+    v = ys / HEIGHT - 0.5
+    if backdrop == "dark":
+        tone = 26.0 + float(rng.normal(0.0, 3.0))
+        base = tone * (1.0 - 0.6 * (u**2 + v**2)) + 6.0 * v
+        img = np.repeat(base[..., None], 3, axis=2)
+        img[..., 0] += 4.0  # a cool studio tint
+        table = ys > HEIGHT * (0.82 + 0.02 * float(rng.normal()))
+        img[table] = img[table] * 0.6 + np.array([60.0, 66.0, 72.0], np.float32) * 0.4
+    else:
+        tone = 222.0 + float(rng.normal(0.0, 4.0))
+        base = tone - 30.0 * (u + 0.5) * (v + 0.5) - 25.0 * (u**2 + v**2)
+        img = np.repeat(base[..., None], 3, axis=2)
+        img[..., 2] -= 6.0
+    # Backdrop grain is low-frequency: draw it at quarter size and upscale.
+    grain = cv2.resize(surface_texture("smooth", (HEIGHT // 4, WIDTH // 4), 0.25, rng), (WIDTH, HEIGHT))
+    img += 2.0 * grain[..., None]
+    return np.asarray(np.clip(img, 0, 255), np.uint8)
+
+
+def _make_sprite(inst: ObjectInstance) -> tuple[ByteImage, ByteImage, FloatImage]:
+    rng = np.random.default_rng(inst.texture_seed + 2)
+    w = max(round(inst.size_mm[0] * PX_PER_MM), 8)
+    h = max(round(inst.size_mm[1] * PX_PER_MM), 8)
+    ys, xs = np.mgrid[0:h, 0:w].astype(np.float32)
+    u = (xs + 0.5) / w * 2 - 1
+    v = (ys + 0.5) / h * 2 - 1
+    shape = inst.shape
+    if shape in ("sphere", "ellipsoid"):
+        inside = u * u + v * v <= 1.0
+        nz = np.sqrt(np.clip(1.0 - u * u - v * v, 0.0, 1.0))
+        nx, ny = u, v
+    elif shape == "elongated":
+        # Banana: curved, tapering band; centre line bends with the square of the length.
+        bend = 0.55 * (v * v - 0.35)
+        half = 0.5 * (1.0 - v**8) + 0.02
+        uu = (u - bend) / half
+        inside = (np.abs(uu) <= 1.0) & (np.abs(v) < 0.98)
+        nz = np.sqrt(np.clip(1.0 - uu * uu, 0.0, 1.0))
+        nx, ny = uu, 0.2 * v
+    elif shape == "bottle":
+        neck = np.where(v < -0.45, 0.35 + 0.65 * np.clip((v + 0.75) / 0.3, 0.0, 1.0), 1.0)
+        uu = u / neck
+        inside = (np.abs(uu) <= 1.0) & (v > -1.0)
+        nz = np.sqrt(np.clip(1.0 - uu * uu, 0.0, 1.0))
+        nx, ny = uu, np.zeros_like(v)
+    elif shape == "cup":
+        taper = 0.82 + 0.18 * (1 - v) / 2
+        uu = u / taper
+        inside = np.abs(uu) <= 1.0
+        nz = np.sqrt(np.clip(1.0 - uu * uu, 0.0, 1.0))
+        nx, ny = uu, np.zeros_like(v)
+    elif shape == "can":
+        inside = (np.abs(u) <= 1.0) & (np.abs(v) <= 1.0)
+        nz = np.sqrt(np.clip(1.0 - u * u, 0.0, 1.0))
+        nx, ny = u, np.zeros_like(v)
+    else:  # box: a face towards the camera, a lit top strip
+        inside = (np.abs(u) <= 1.0) & (np.abs(v) <= 1.0)
+        nz = np.where(v < -0.85, 0.6, 0.9).astype(np.float32)
+        nx, ny = np.zeros_like(u), np.where(v < -0.85, -0.8, 0.0).astype(np.float32)
+    # Light from the upper left and a little from the camera.
+    light = np.array([-0.4, -0.5, 0.77], np.float32)
+    lambert = np.clip(nx * light[0] + ny * light[1] + nz * light[2], 0.0, 1.0)
+    shade = 0.3 + 0.75 * lambert
+    texture = surface_texture(inst.texture, (h, w), 2.0, np.random.default_rng(inst.texture_seed + 1))
+    amp = 0.06 if inst.texture != "printed" else 0.1
+    colour = np.array(inst.colour_bgr, np.float32)
+    img = colour[None, None, :] * (shade * (1.0 + amp * texture))[..., None]
+    if inst.category == "fruit" and inst.ripeness > 0.6:
+        # Riper fruit shows darker blotches.
+        blot = np.clip(surface_texture("smooth", (h, w), 6.0, rng), 0.0, None)
+        img *= (1.0 - 0.12 * (inst.ripeness - 0.6) * blot)[..., None]
+    spec = np.exp(-((nx + 0.35) ** 2 + (ny + 0.45) ** 2) / 0.03) * (nz > 0.2)
+    gloss = 0.15 if inst.texture in ("hairy", "dimpled") else 0.55
+    img += (255.0 * gloss * spec)[..., None]
+    relief = (inst.size_mm[2] / 2.0) * nz.astype(np.float32)
+    mask = inside.astype(np.uint8) * 255
+    return np.clip(img, 0, 255).astype(np.uint8), mask, relief
+
+
+@functools.lru_cache(maxsize=8)
+def _camera_setup(backdrop: Backdrop, setup: int) -> tuple[ByteImage, tuple[ByteImage, ByteImage]]:
+    rng = np.random.default_rng(setup)
+    background = _make_background(backdrop, rng)
+    # One noise field per session; odd frames use its negation (cheap, still flickers).
+    noise = rng.standard_normal((HEIGHT, WIDTH, 3), dtype=np.float32) * 1.3
+    pos = np.asarray(np.clip(noise, 0, 255), np.uint8)
+    neg = np.asarray(np.clip(-noise, 0, 255), np.uint8)
+    return background, (pos, neg)
+
+
+@functools.lru_cache(maxsize=16)
+def _sprite(inst: ObjectInstance) -> tuple[ByteImage, ByteImage, FloatImage]:
+    return _make_sprite(inst)

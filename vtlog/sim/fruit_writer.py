@@ -24,6 +24,7 @@ from vtlog.sim.objects import OUTCOME_NAMES, draw_instance, object_class
 from vtlog.sim.truth import TRUTH_ARRAYS, write_npz
 
 KIND_KEY = 1
+SESSIONS = 4
 ACTION_DIRS = {"pinch": "Grasping", "slide": "Sliding"}
 
 
@@ -57,7 +58,9 @@ def simulate(job: FruitJob) -> tuple[dict[str, Any], RenderedAction, RenderedAct
     inst = draw_instance(object_class(job.class_name), rng)
     threshold = float(inst.grid[int(rng.integers(0, len(inst.grid)))])
     status = inst.outcome(threshold)
-    scene = Scene(inst, rng)
+    # Four recording sessions (sensor + camera setups) shared by all classes.
+    setup_seed = int(stream_rng(job.seed, KIND_KEY, 10**6, job.index % SESSIONS).integers(0, 2**31 - 1))
+    scene = Scene(inst, rng, setup_seed=setup_seed)
     pinch = scene.render("pinch", pinch_states(inst, rng, scene.contact_centre))
     slide = scene.render("slide", slide_states(inst, rng, scene.contact_centre))
     cls = object_class(job.class_name)

@@ -81,10 +81,13 @@ class Scene:
         gel_size: tuple[int, int] = (200, 150),
         gel_output: tuple[int, int] | None = None,
         backdrop: Backdrop = "dark",
+        setup_seed: int | None = None,
     ) -> None:
+        """``setup_seed`` names the recording session (sensor and camera setup) shared by
+        several episodes; None draws a fresh setup from ``rng``."""
         self.instance = instance
-        self.gelsight = GelSightRenderer(instance, rng, gel_size[0], gel_size[1])
-        self.camera = CameraRenderer(instance, rng, backdrop)
+        self.gelsight = GelSightRenderer(instance, rng, gel_size[0], gel_size[1], setup_seed)
+        self.camera = CameraRenderer(instance, rng, backdrop, setup_seed)
         self.gel_output = gel_output
         self.contact_centre = (100.0 + float(rng.normal(0.0, 7.0)), 75.0 + float(rng.normal(0.0, 5.0)))
 

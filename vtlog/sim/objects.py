@@ -34,7 +34,7 @@ balances the three outcomes as in the paper.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from typing import Any, Literal
 
 import numpy as np
@@ -322,7 +322,7 @@ class ObjectInstance:
     placement_jitter_mm: tuple[float, float]
     tilt_deg: float
     texture_seed: int
-    grid: list[float] = field(default_factory=list)
+    grid: tuple[float, ...] = ()
 
     @property
     def gel_share(self) -> float:
@@ -419,5 +419,5 @@ def draw_instance(cls: ObjectClass, rng: np.random.Generator) -> ObjectInstance:
         placement_jitter_mm=(float(rng.normal(0.0, 4.0)), float(rng.normal(0.0, 3.0))),
         tilt_deg=float(rng.normal(0.0, 4.0)),
         texture_seed=int(rng.integers(0, 2**31 - 1)),
-        grid=cls.grid.values(),
+        grid=tuple(cls.grid.values()),
     )

@@ -39,6 +39,7 @@ from __future__ import annotations
 import heapq
 import json
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -240,7 +241,7 @@ def _frame_ns(t0_ns: int, index: int) -> int:
 
 
 def _decide(
-    candidates: list[float], slip: float, damage: float | None, rng: np.random.Generator
+    candidates: Sequence[float], slip: float, damage: float | None, rng: np.random.Generator
 ) -> float | None:
     """The robot's decision: mean of the candidates a noisy predictor calls safe."""
     noise = rng.normal(0.0, 0.6, len(candidates))
@@ -279,6 +280,7 @@ def run(job: RecordingJob, root: Path, *, storage: str = "sqlite3") -> JobResult
     rng = stream_rng(job.seed, KIND_KEY, job.recording)
     folder = root / job.name
     folder.mkdir(parents=True, exist_ok=True)
+    setup_seed = int(rng.integers(0, 2**31 - 1))
     bags = _BagPair(folder, storage, rng)
     result = JobResult()
     now = BASE_TIME_NS + job.recording * 3600 * 10**9
@@ -287,7 +289,7 @@ def run(job: RecordingJob, root: Path, *, storage: str = "sqlite3") -> JobResult
         for local, (index, class_name) in enumerate(job.grasps):
             grasp_rng = stream_rng(job.seed, KIND_KEY, 1000 + index)
             inst = draw_instance(object_class(class_name), grasp_rng)
-            scene = Scene(inst, grasp_rng)
+            scene = Scene(inst, grasp_rng, setup_seed=setup_seed)
             pinch = scene.render("pinch", pinch_states(inst, grasp_rng, scene.contact_centre), depth_every=3)
             slide = scene.render("slide", slide_states(inst, grasp_rng, scene.contact_centre), depth_every=3)
             end_ns, pinch_stamps = _publish_action(bags, pinch, now, "pinch_start", "pinch_end")

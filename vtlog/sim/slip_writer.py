@@ -23,6 +23,7 @@ from typing import Any
 
 import cv2
 import numpy as np
+import numpy.typing as npt
 
 from vtlog.sim.common import JobResult, stream_rng, write_image
 from vtlog.sim.grasp import LIFT_FRAMES, LIFT_KEY_OFFSET, Scene, lift_window_states
@@ -30,6 +31,8 @@ from vtlog.sim.objects import PX_PER_MM_GEL, ObjectInstance, draw_instance, obje
 from vtlog.sim.truth import TRUTH_ARRAYS, write_npz
 
 KIND_KEY = 2
+SLIP_GEL_RENDER = (200, 150)
+SLIP_FRAME = (640, 480)
 GRASPS_PER_OBJECT = 11
 VOCABULARIES = (("fail", "ok"), ("slip", "success"))
 
@@ -48,6 +51,7 @@ class SlipJob:
     session: str
     vocabulary: tuple[str, str]
     seed: int
+    setup_seed: int
 
     @property
     def object_name(self) -> str:
@@ -71,6 +75,15 @@ class SlipJob:
         return 0 if float(self.instance.gel_depth_px(self.closure_mm)) < self.instance.slip_limit else 1
 
 
+def gelsight_streams(gel: npt.NDArray[np.uint8]) -> tuple[npt.NDArray[np.uint8], npt.NDArray[np.uint8]]:
+    """The 640x480 GelSight frame and its BGR->Lab version (converted before the smooth
+    upscale, which is 10x cheaper and equal to converting after it up to rounding)."""
+    lab = np.asarray(cv2.cvtColor(gel, cv2.COLOR_BGR2Lab), np.uint8)
+    big = np.asarray(cv2.resize(gel, SLIP_FRAME, interpolation=cv2.INTER_LINEAR), np.uint8)
+    lab_big = np.asarray(cv2.resize(lab, SLIP_FRAME, interpolation=cv2.INTER_LINEAR), np.uint8)
+    return big, lab_big
+
+
 def plan(classes: list[str], episodes: int, seed: int) -> list[SlipJob]:
     """Objects of ~11 grasps each (at least two objects, so both vocabularies occur)."""
     objects = max(math.ceil(episodes / GRASPS_PER_OBJECT), 2 if episodes >= 2 else 1)
@@ -87,6 +100,7 @@ def plan(classes: list[str], episodes: int, seed: int) -> list[SlipJob]:
         grid = grid[grid < round(inst.size_mm[0] * 10) - 1]
         widths = sorted(int(w) * 10 for w in rng.choice(grid, size=count, replace=False))[::-1]
         session = f"_s{int(rng.integers(1, 20)):02d}_"
+        setup_seed = int(rng.integers(0, 2**31 - 1))
         frame = int(rng.integers(100, 200))
         order = rng.permutation(count)
         for g in order:
@@ -94,7 +108,19 @@ def plan(classes: list[str], episodes: int, seed: int) -> list[SlipJob]:
             key = start + int(rng.integers(90, 250))
             end = key + int(rng.integers(50, 110))
             jobs.append(
-                SlipJob(o, int(g), inst, widths[int(g)], start, end, key, session, VOCABULARIES[o % 2], seed)
+                SlipJob(
+                    o,
+                    int(g),
+                    inst,
+                    widths[int(g)],
+                    start,
+                    end,
+                    key,
+                    session,
+                    VOCABULARIES[o % 2],
+                    seed,
+                    setup_seed,
+                )
             )
             frame = end + int(rng.integers(300, 900))
     jobs.sort(key=lambda j: (j.object_index, j.grasp_index))
@@ -104,19 +130,18 @@ def plan(classes: list[str], episodes: int, seed: int) -> list[SlipJob]:
 def run(job: SlipJob, root: Path) -> JobResult:
     """Render and write the 21 x 3 JPEG frames of one grasp."""
     rng = stream_rng(job.seed, KIND_KEY, 1, job.object_index, job.grasp_index)
-    scene = Scene(job.instance, rng, gel_size=(320, 240), gel_output=(640, 480), backdrop="light")
+    # The Li et al. GelSight frames are soft-focused 640x480: render at 200x150, upscale.
+    scene = Scene(job.instance, rng, gel_size=SLIP_GEL_RENDER, backdrop="light", setup_seed=job.setup_seed)
     action = scene.render("lift", lift_window_states(job.instance, scene.contact_centre, job.closure_mm))
     folder = root / job.object_name / f"{job.width_id}_mm"
     folder.mkdir(parents=True, exist_ok=True)
     frames = list(range(job.key - LIFT_KEY_OFFSET, job.key - LIFT_KEY_OFFSET + LIFT_FRAMES))
     stem = f"imgw{job.width_id}{job.session}"
     for frame, cam, gel in zip(frames, action.camera, action.gelsight, strict=True):
+        gel_big, lab_big = gelsight_streams(gel)
         write_image(folder / f"external_{stem}{frame:08d}.jpg", cam)
-        write_image(folder / f"gelsight_{stem}{frame:08d}.jpg", gel)
-        write_image(
-            folder / f"gelsight_lab_{stem}{frame:08d}.jpg",
-            np.asarray(cv2.cvtColor(gel, cv2.COLOR_BGR2Lab), np.uint8),
-        )
+        write_image(folder / f"gelsight_{stem}{frame:08d}.jpg", gel_big)
+        write_image(folder / f"gelsight_lab_{stem}{frame:08d}.jpg", lab_big)
     key = f"{job.object_name}/{job.width_id}"
     arrays = f"{TRUTH_ARRAYS}/{job.object_name}/{job.width_id}.npz"
     write_npz(root / arrays, {"lift_depth": action.depth_maps.astype(np.float16)})

@@ -160,8 +160,13 @@ def _map(
 
 
 def _count(root: Path) -> tuple[int, int]:
-    files = [p for p in root.rglob("*") if p.is_file()]
-    return len(files), sum(p.stat().st_size for p in files)
+    files = 0
+    size = 0
+    for folder, _, names in os.walk(root):
+        for name in names:
+            files += 1
+            size += os.stat(os.path.join(folder, name)).st_size  # noqa: PTH116, PTH118 - 10x cheaper than pathlib
+    return files, size
 
 
 def _replace(tmp: Path, out: Path) -> None:

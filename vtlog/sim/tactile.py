@@ -12,6 +12,7 @@ cv2 in float32; the only Python loop is over ~150 markers (cv2.circle).
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -50,7 +51,12 @@ class GelSightRenderer:
     """Renders the GelSight frames of one episode (one sensor, one object instance)."""
 
     def __init__(
-        self, instance: ObjectInstance, rng: np.random.Generator, width: int = 200, height: int = 150
+        self,
+        instance: ObjectInstance,
+        rng: np.random.Generator,
+        width: int = 200,
+        height: int = 150,
+        setup_seed: int | None = None,
     ):
         self.width = width
         self.height = height
@@ -59,15 +65,15 @@ class GelSightRenderer:
         ys, xs = np.mgrid[0:height, 0:width].astype(np.float32)
         self._xs = xs
         self._ys = ys
-        self._background = self._make_background(rng)
-        self._markers = self._make_markers(rng)
+        # Sensor setup (elastomer, markers, noise) and object texture are cached per process,
+        # keyed by seeds: a session's grasps share one sensor and reuse never changes a pixel.
+        setup = int(rng.integers(0, 2**31 - 1)) if setup_seed is None else setup_seed
+        self._background, self._markers, self._noise = _sensor_setup(width, height, setup)
         self._marker_radius = 2.0 * self.scale
-        tex_rng = np.random.default_rng(instance.texture_seed)
         # Printed labels are flat to the touch: the gel sees them as a smooth surface.
         family = "smooth" if instance.texture == "printed" else instance.texture
-        self._texture = surface_texture(family, (2 * height, 2 * width), self.scale, tex_rng)
+        self._texture = _texture(family, instance.texture_seed, width, height)
         self._texture_amp = 0.5 * instance.texture_amplitude
-        self._noise = [(rng.standard_normal((height, width, 3)) * 2.2).astype(np.float32) for _ in range(4)]
         self._rng = rng
         radius = CURVATURE_PX_PER_MM * instance.curvature_mm * self.scale
         shape = instance.shape
@@ -81,34 +87,6 @@ class GelSightRenderer:
         else:
             self._radii = (radius, radius)
         self._tilt = math.radians(instance.tilt_deg * 2.0)
-
-    def _make_background(self, rng: np.random.Generator) -> FloatImage:
-        """Light grey elastomer with a per-sensor colour cast (LED falloff) and vignette."""
-        u = self._xs / self.width - 0.5
-        v = self._ys / self.height - 0.5
-        base = np.array([200.0, 198.0, 190.0], np.float32) + rng.normal(0.0, 5.0, 3).astype(np.float32)
-        cast = rng.normal(1.0, 0.15, 3).astype(np.float32)
-        bg = np.empty((self.height, self.width, 3), np.float32)
-        bg[..., 0] = base[0] - 22.0 * cast[0] * u + 6.0 * v  # blue towards the left LED
-        bg[..., 1] = base[1] - 14.0 * cast[1] * v  # green from the top
-        bg[..., 2] = base[2] + 24.0 * cast[2] * u  # red/pink towards the right
-        vignette = 1.0 - 0.35 * (u**2 + v**2)
-        return np.asarray(bg * vignette[..., None], np.float32)
-
-    def _make_markers(self, rng: np.random.Generator) -> FloatImage:
-        """Regular marker grid (14 columns) with a small rotation and per-marker jitter."""
-        spacing = self.width / 14.0
-        cols = np.arange(14, dtype=np.float32) * spacing + spacing / 2
-        rows_n = round(self.height / spacing)
-        rows = np.arange(rows_n, dtype=np.float32) * spacing + (self.height - (rows_n - 1) * spacing) / 2
-        gx, gy = np.meshgrid(cols, rows)
-        pts = np.stack([gx.ravel(), gy.ravel()], axis=1)
-        angle = rng.normal(0.0, 0.015)
-        centre = np.array([self.width / 2, self.height / 2], np.float32)
-        rot = np.array([[math.cos(angle), -math.sin(angle)], [math.sin(angle), math.cos(angle)]], np.float32)
-        pts = (pts - centre) @ rot.T + centre
-        pts += rng.normal(0.0, 0.25 * self.scale, pts.shape).astype(np.float32)
-        return pts.astype(np.float32)
 
     def depth_map(self, frame: TactileFrame) -> FloatImage:
         """The indentation depth map (px) of a contact state, at the output resolution."""
@@ -156,15 +134,16 @@ class GelSightRenderer:
             smooth = None
         markers = self._markers
         if smooth is not None:
-            xi = np.clip(markers[:, 0].astype(np.int32), 0, self.width - 1)
-            yi = np.clip(markers[:, 1].astype(np.int32), 0, self.height - 1)
+            xi = np.clip(markers[:, 0].astype(np.int32), 1, self.width - 2)
+            yi = np.clip(markers[:, 1].astype(np.int32), 1, self.height - 2)
             level = smooth[yi, xi] / max(frame.depth_px, 1e-3)
             stick_from = 0.9 * frame.slip_ratio
             weight = np.clip((level - stick_from) / (1.0 - stick_from + 1e-3), 0.0, 1.0)
             weight = np.where(level > 0.02, np.maximum(weight, 0.25 * np.sqrt(np.clip(level, 0, 1))), 0.0)
             shear = np.array(frame.shear, np.float32) * self.scale
-            sgx = cv2.Sobel(smooth, cv2.CV_32F, 1, 0, ksize=3)[yi, xi] * 0.125
-            sgy = cv2.Sobel(smooth, cv2.CV_32F, 0, 1, ksize=3)[yi, xi] * 0.125
+            # Central differences at the markers only: the smooth field's gradient elsewhere is unused.
+            sgx = 0.5 * (smooth[yi, xi + 1] - smooth[yi, xi - 1])
+            sgy = 0.5 * (smooth[yi + 1, xi] - smooth[yi - 1, xi])
             # Indentation pushes the gel surface (and its markers) outward from the contact.
             push = -2.5 * self.scale * np.stack([sgx, sgy], axis=1)
             markers = markers + weight[:, None] * shear[None, :] + push
@@ -176,3 +155,48 @@ class GelSightRenderer:
         img *= dark[..., None]
         img += self._noise[int(self._rng.integers(0, len(self._noise)))]
         return np.clip(img, 0, 255).astype(np.uint8), depth
+
+
+def _make_background(width: int, height: int, rng: np.random.Generator) -> FloatImage:
+    """Light grey elastomer with a per-sensor colour cast (LED falloff) and vignette."""
+    ys, xs = np.mgrid[0:height, 0:width].astype(np.float32)
+    u = xs / width - 0.5
+    v = ys / height - 0.5
+    base = np.array([200.0, 198.0, 190.0], np.float32) + rng.normal(0.0, 5.0, 3).astype(np.float32)
+    cast = rng.normal(1.0, 0.15, 3).astype(np.float32)
+    bg = np.empty((height, width, 3), np.float32)
+    bg[..., 0] = base[0] - 22.0 * cast[0] * u + 6.0 * v  # blue towards the left LED
+    bg[..., 1] = base[1] - 14.0 * cast[1] * v  # green from the top
+    bg[..., 2] = base[2] + 24.0 * cast[2] * u  # red/pink towards the right
+    vignette = 1.0 - 0.35 * (u**2 + v**2)
+    return np.asarray(bg * vignette[..., None], np.float32)
+
+
+def _make_markers(width: int, height: int, rng: np.random.Generator) -> FloatImage:
+    """Regular marker grid (14 columns) with a small rotation and per-marker jitter."""
+    spacing = width / 14.0
+    cols = np.arange(14, dtype=np.float32) * spacing + spacing / 2
+    rows_n = round(height / spacing)
+    rows = np.arange(rows_n, dtype=np.float32) * spacing + (height - (rows_n - 1) * spacing) / 2
+    gx, gy = np.meshgrid(cols, rows)
+    pts = np.stack([gx.ravel(), gy.ravel()], axis=1)
+    angle = rng.normal(0.0, 0.015)
+    centre = np.array([width / 2, height / 2], np.float32)
+    rot = np.array([[math.cos(angle), -math.sin(angle)], [math.sin(angle), math.cos(angle)]], np.float32)
+    pts = (pts - centre) @ rot.T + centre
+    pts += rng.normal(0.0, 0.25 * (width / 200.0), pts.shape).astype(np.float32)
+    return pts.astype(np.float32)
+
+
+@functools.lru_cache(maxsize=8)
+def _sensor_setup(width: int, height: int, setup: int) -> tuple[FloatImage, FloatImage, list[FloatImage]]:
+    rng = np.random.default_rng(setup)
+    background = _make_background(width, height, rng)
+    markers = _make_markers(width, height, rng)
+    noise = [rng.standard_normal((height, width, 3), dtype=np.float32) * 2.2 for _ in range(4)]
+    return background, markers, noise
+
+
+@functools.lru_cache(maxsize=16)
+def _texture(family: str, seed: int, width: int, height: int) -> FloatImage:
+    return surface_texture(family, (2 * height, 2 * width), width / 200.0, np.random.default_rng(seed))

@@ -49,10 +49,13 @@ _ZIP_EPOCH = (1980, 1, 1, 0, 0, 0)
 def write_npz(path: Path, arrays: dict[str, npt.NDArray[Any]]) -> None:
     """Write a compressed .npz with fixed zip timestamps (np.savez stamps the wall clock)."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED) as archive:
+    # Level 1: textured depth maps barely compress better at higher levels, at 3x the time.
+    with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=1) as archive:
         for name in sorted(arrays):
             info = zipfile.ZipInfo(f"{name}.npy", date_time=_ZIP_EPOCH)
             info.compress_type = zipfile.ZIP_DEFLATED
+            # The per-entry level is private before Python 3.13 (public compress_level after).
+            setattr(info, "compress_level" if hasattr(info, "compress_level") else "_compresslevel", 1)
             with archive.open(info, "w", force_zip64=True) as handle:
                 np.lib.format.write_array(handle, np.ascontiguousarray(arrays[name]), allow_pickle=False)
 
