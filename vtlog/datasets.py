@@ -40,7 +40,7 @@ from vtlog.models.presets import PINCH_FRAME_INDICES, SLIDE_FRAME_INDICES
 
 Task = Literal["grasp", "slip", "fruit"]
 TASKS: tuple[Task, ...] = ("grasp", "slip", "fruit")
-CACHE_VERSION = 1
+CACHE_VERSION = 2
 SLIP_SEQUENCE_NAMES = ("visual", "tactile")
 
 
@@ -200,7 +200,9 @@ class FrameCache:
         fd, tmp_name = tempfile.mkstemp(dir=self.directory, prefix=".entry-", suffix=".npz.tmp")
         try:
             with os.fdopen(fd, "wb") as stream:
-                np.savez(stream, allow_pickle=False, **arrays)  # uncompressed: reading must be cheaper than decoding
+                np.savez(
+                    stream, allow_pickle=False, **arrays
+                )  # uncompressed: reading must be cheaper than decoding
             # Rename is atomic: concurrent workers computing the same entry both write whole files.
             Path(tmp_name).replace(target)
         except BaseException:
@@ -208,9 +210,14 @@ class FrameCache:
             raise
 
 
+def _model_layout(sequence: np.ndarray) -> np.ndarray:
+    """(T, H, W, 3) -> contiguous (T, 3, H, W) uint8, stored so a cache hit copies nothing."""
+    return np.ascontiguousarray(sequence.transpose(0, 3, 1, 2))
+
+
 def _as_tensor(sequence: np.ndarray) -> torch.Tensor:
-    """(T, H, W, 3) uint8 -> (T, 3, H, W) uint8; batches become float in the training step."""
-    return torch.from_numpy(np.ascontiguousarray(sequence.transpose(0, 3, 1, 2)))
+    """(T, 3, H, W) uint8 array -> tensor; batches become float in the training step."""
+    return torch.from_numpy(sequence)
 
 
 class _EpisodeDataset(Dataset[dict[str, torch.Tensor]]):
@@ -235,7 +242,7 @@ class _EpisodeDataset(Dataset[dict[str, torch.Tensor]]):
         raise NotImplementedError
 
     def arrays(self, index: int) -> dict[str, np.ndarray]:
-        """The selected, resized uint8 (T, H, W, 3) arrays of sample `index`."""
+        """The selected, resized uint8 arrays of sample `index`, in model layout (T, 3, H, W)."""
         record = self.records[index]
 
         def compute() -> dict[str, np.ndarray]:
@@ -281,7 +288,7 @@ class GraspDataset(_EpisodeDataset):
         sequences = load_grasp_sequences(
             episode, visual_size=self.visual_size, tactile_size=self.tactile_size
         )
-        return sequences.as_dict()
+        return {name: _model_layout(a) for name, a in sequences.as_dict().items()}
 
     def object_index(self, name: str) -> int:
         """Index of an object class in `object_classes`, -1 when absent."""
@@ -346,7 +353,7 @@ class SlipDataset(_EpisodeDataset):
 
     def _decode(self, episode: Episode) -> dict[str, np.ndarray]:
         sequences = load_slip_sequences(episode, window=self.window, size=self.size)
-        return {"visual": sequences.visual, "tactile": sequences.tactile}
+        return {"visual": _model_layout(sequences.visual), "tactile": _model_layout(sequences.tactile)}
 
     def __getitem__(self, index: int) -> dict[str, torch.Tensor]:
         record = self.records[index]

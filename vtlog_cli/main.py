@@ -9,11 +9,13 @@ from vtlog_cli.bench import bench
 from vtlog_cli.bench_convert import bench_convert
 from vtlog_cli.bench_decision import decision as bench_decision
 from vtlog_cli.bench_io import bench_io
+from vtlog_cli.bench_load import bench_load
 from vtlog_cli.bench_synth import bench_synth
 from vtlog_cli.convert_commands import convert, export
 from vtlog_cli.episode_commands import info, recover, validate
 from vtlog_cli.replay_command import replay
 from vtlog_cli.synth_command import synth
+from vtlog_cli.train_commands import eval_command, train_command
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
@@ -34,3 +36,6 @@ cli.add_command(synth)
 bench.add_command(bench_synth)
 bench.add_command(bench_decision)
 cli.add_command(replay)
+cli.add_command(train_command)
+cli.add_command(eval_command)
+bench.add_command(bench_load)

@@ -1,0 +1,70 @@
+"""The frame cache: epochs after the first decode nothing, also with worker processes."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from torch.utils.data import DataLoader
+
+import vtlog.datasets
+from vtlog.datasets import FrameCache, GraspDataset, list_episodes, task_records
+from vtlog.episode import Episode
+from vtlog.frames import load_grasp_sequences
+
+
+def dataset(folder: Path, cache: Path) -> GraspDataset:
+    return GraspDataset(task_records(list_episodes(folder), "grasp", folder), cache=FrameCache(cache))
+
+
+def test_second_epoch_decodes_nothing(grasp_folder: Path, tmp_path: Path) -> None:
+    ds = dataset(grasp_folder, tmp_path / "cache")
+    first = [ds[i] for i in range(len(ds))]
+    assert ds.decodes == 3
+    second = [ds[i] for i in range(len(ds))]
+    assert ds.decodes == 3 and ds.cache is not None and ds.cache.hits == 3
+    for a, b in zip(first, second, strict=True):
+        for key in a:
+            assert torch.equal(a[key], b[key])
+
+
+def test_cached_arrays_equal_a_fresh_decode(grasp_folder: Path, tmp_path: Path) -> None:
+    ds = dataset(grasp_folder, tmp_path / "cache")
+    ds[0]
+    sample = ds[0]  # from the cache
+    fresh = load_grasp_sequences(Episode.open(ds.records[0].path))
+    assert sample["pinch_tactile"].shape == (8, 3, 150, 200)
+    assert sample["slide_visual"].shape == (8, 3, 120, 160)
+    assert np.array_equal(sample["slide_tactile"].numpy().transpose(0, 2, 3, 1), fresh.slide_tactile)
+
+
+def test_workers_read_the_cache_without_decoding(
+    grasp_folder: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    cache = tmp_path / "cache"
+    loader = DataLoader(dataset(grasp_folder, cache), batch_size=2, num_workers=2)
+    first = [b["pinch_visual"] for b in loader]
+    entries = sorted(cache.glob("*.npz"))
+    assert len(entries) == 3 and not list(cache.glob(".entry-*"))  # no temporary file left
+
+    def no_decode(*args: object, **kwargs: object) -> None:
+        raise AssertionError("decoded an episode that is in the cache")
+
+    # Forked workers inherit the patch: a decode in any worker fails the epoch.
+    monkeypatch.setattr(vtlog.datasets, "load_grasp_sequences", no_decode)
+    loader = DataLoader(dataset(grasp_folder, cache), batch_size=2, num_workers=2)
+    second = [b["pinch_visual"] for b in loader]
+    assert all(torch.equal(a, b) for a, b in zip(first, second, strict=True))
+
+
+def test_a_rewritten_episode_misses_the_cache(grasp_folder: Path, tmp_path: Path) -> None:
+    ds = dataset(grasp_folder, tmp_path / "cache")
+    ds[0]
+    path = ds.records[0].path
+    stat = path.stat()
+    os.utime(path, ns=(stat.st_atime_ns, stat.st_mtime_ns + 1_000_000_000))
+    ds[0]
+    assert ds.decodes == 2

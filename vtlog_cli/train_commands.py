@@ -1,0 +1,133 @@
+"""`vtlog train` and `vtlog eval`: parse options and call vtlog.train / vtlog.evaluate."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from vtlog.evaluate import evaluate_runs, table_one, write_json
+from vtlog.models.presets import FAMILIES, PRESET_NAMES
+from vtlog.train import TrainConfig, train
+from vtlog_cli.errors import reports_errors
+
+
+@click.command("train")
+@click.option("--task", type=click.Choice(["grasp", "slip", "fruit"]), required=True, help="What to learn.")
+@click.option("--model", "family", type=click.Choice(list(FAMILIES)), required=True, help="Model family.")
+@click.option(
+    "--data", "data_dir", type=click.Path(path_type=Path), required=True, help="Converted dataset folder."
+)
+@click.option("-o", "--out", "run_dir", type=click.Path(path_type=Path), required=True, help="Run folder.")
+@click.option("--preset", type=click.Choice(list(PRESET_NAMES)), default=None, help="Model size [small].")
+@click.option(
+    "--modality", type=click.Choice(["visual", "tactile", "both"]), default=None, help="Inputs [both]."
+)
+@click.option("--split", default=None, help="holdout:CLASS, random:K or ratio:A:B[:C] [ratio:8:1:1].")
+@click.option(
+    "--init-from", type=click.Path(path_type=Path), default=None, help="Start from this checkpoint."
+)
+@click.option("--freeze-encoders", is_flag=True, help="Train only the heads.")
+@click.option("--epochs", type=int, default=10, show_default=True)
+@click.option("--batch-size", type=int, default=None, help="[4 grasp, 6 slip, 16 fruit]")
+@click.option(
+    "--lr", type=float, default=None, help="Adam learning rate [5e-5 paper presets, 1e-3 small/tiny]."
+)
+@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--device", default="cpu", show_default=True, help="cpu or cuda.")
+@click.option("--workers", type=int, default=0, show_default=True, help="DataLoader worker processes.")
+@click.option(
+    "--cache-dir", type=click.Path(path_type=Path), default=None, help="Frame cache [~/.cache/vtlog]."
+)
+@click.option("--force", is_flag=True, help="Overwrite a run folder that already holds a model.")
+@click.option("--no-progress", is_flag=True, help="No progress bar.")
+@reports_errors
+def train_command(
+    task: str,
+    family: str,
+    data_dir: Path,
+    run_dir: Path,
+    preset: str | None,
+    modality: str | None,
+    split: str | None,
+    init_from: Path | None,
+    freeze_encoders: bool,
+    epochs: int,
+    batch_size: int | None,
+    lr: float | None,
+    seed: int,
+    device: str,
+    workers: int,
+    cache_dir: Path | None,
+    force: bool,
+    no_progress: bool,
+) -> None:
+    """Train a grasp-outcome, slip-detection or fruit-class model on episodes in DIR."""
+    config = TrainConfig(
+        task=task,  # type: ignore[arg-type]
+        family=family,
+        data_dir=data_dir,
+        run_dir=run_dir,
+        preset=preset,
+        modality=modality,
+        split=split,
+        init_from=init_from,
+        freeze_encoders=freeze_encoders,
+        epochs=epochs,
+        batch_size=batch_size,
+        lr=lr,
+        seed=seed,
+        device=device,
+        workers=workers,
+        cache_dir=cache_dir,
+        progress=not no_progress,
+        force=force,
+    )
+    result = train(config, echo=click.echo)
+    for split_result in result.splits:
+        click.echo(f"best: {split_result.best} (epoch {split_result.best_epoch}); last: {split_result.last}")
+
+
+@click.command("eval")
+@click.argument("checkpoints", nargs=-1, required=True, type=click.Path(path_type=Path))
+@click.option(
+    "--data", "data_dir", type=click.Path(path_type=Path), required=True, help="Converted dataset folder."
+)
+@click.option(
+    "--split", default=None, help="Score this split's test part ('all': every episode) [the run's own]."
+)
+@click.option(
+    "--json", "json_out", type=click.Path(path_type=Path), default=None, help="Also write the scores here."
+)
+@click.option("--device", default="cpu", show_default=True)
+@click.option("--workers", type=int, default=0, show_default=True)
+@click.option("--batch-size", type=int, default=8, show_default=True)
+@reports_errors
+def eval_command(
+    checkpoints: tuple[Path, ...],
+    data_dir: Path,
+    split: str | None,
+    json_out: Path | None,
+    device: str,
+    workers: int,
+    batch_size: int,
+) -> None:
+    """Score checkpoints or run folders (RUN, RUN/best, RUN with split_k/) on DIR."""
+    summaries = evaluate_runs(
+        checkpoints, data_dir, split=split, device=device, workers=workers, batch_size=batch_size
+    )
+    for summary in summaries:
+        for result in summary.splits:
+            click.echo(result.table())
+            click.echo("")
+        if len(summary.splits) > 1:
+            click.echo(
+                f"{summary.run}: mean {100 * summary.mean:.1f}% ± {100 * summary.std:.1f} over {len(summary.splits)} splits"
+            )
+    click.echo(table_one(summaries))
+    if json_out is not None:
+        write_json(json_out, summaries)
+        click.echo(f"wrote {json_out}")
+
+
+__all__ = ["eval_command", "train_command"]
