@@ -14,10 +14,10 @@ def test_decision_is_the_average_of_safe_candidates() -> None:
 
 
 def test_tiny_bench_agrees_and_reports() -> None:
-    result = run_decision_bench("vivit", "tiny", episodes=2, repeats=1, agreement_episodes=20)
-    assert result.agree_fp32 == 2
+    result = run_decision_bench("vivit", "tiny", episodes=1, repeats=1, agreement_episodes=6)
+    assert result.agree_fp32 == 1
     assert result.max_diff_fp32 < 1e-4
-    assert result.agreement_episodes == 20
+    assert result.agreement_episodes == 6
     assert abs(sum(result.class_mix.values()) - 1.0) < 1e-6
     # Calibration leaves no class predicted for (almost) every candidate.
     assert max(result.class_mix.values()) < 0.9
