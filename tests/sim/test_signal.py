@@ -17,8 +17,9 @@ from vtlog.sim.objects import CATALOGUE, FRUITS, draw_instance
 def _contact_growth(folder: Path) -> float:
     """Growth of the contact area over the pinch, from the PNGs, by differencing with frame 0."""
     frames = [cv2.imread(str(p)).astype(np.float32) for p in sorted(folder.glob("*.png"))]
-    area = [float((np.abs(f - frames[0]).max(axis=2) > 25).mean()) for f in frames]
-    return area[14] - area[6]
+    area = [float((np.abs(f - frames[0]).max(axis=2) > 15).mean()) for f in frames]
+    # Frames 5..20 span the closing (contact at 5..7, then 16 frames at constant speed).
+    return area[20] - area[5]
 
 
 def test_contact_area_growth_correlates_with_stiffness(fruit_dataset: Path) -> None:
@@ -26,8 +27,8 @@ def test_contact_area_growth_correlates_with_stiffness(fruit_dataset: Path) -> N
     growth = [_contact_growth(fruit_dataset / key / "Grasping" / "Gelsight") for key in truth]
     stiffness = [record["instance"]["stiffness_mpa"] for record in truth.values()]
     r = float(np.corrcoef(growth, stiffness)[0, 1])
-    # Measured 0.90 on 18 episodes (seed 7) and on this 12-episode set; the margin covers noise.
-    assert r > 0.6, r
+    # Measured 0.92 on this 12-episode set (seed 0) and 0.93 on 18 episodes (seed 7).
+    assert r > 0.75, r
 
 
 def _camera_features(name: str, k: int, ci: int) -> list[float]:

@@ -7,7 +7,7 @@ Per frame: the indentation depth map (Hertz profile of the contact shape, modula
 texture), photometric shading from three coloured lights (red from the left, green from
 the top, blue from the right, as a GelSight's LEDs), markers displaced by shear (stuck
 region) and by the indentation (pushed outward), and sensor noise. All vectorised numpy /
-cv2 in float32; the only Python loop is over ~150 markers (cv2.circle).
+cv2 in float32; markers are drawn in one cv2.fillPoly call.
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ ByteImage = npt.NDArray[np.uint8]
 
 CURVATURE_PX_PER_MM = 2.0
 """Contact curvature radius in sensor pixels (at 200 px width) per mm of object curvature."""
-SHADING_GAIN = 115.0
+SHADING_GAIN = 85.0
 
 
 @dataclass(frozen=True)
@@ -69,7 +69,8 @@ class GelSightRenderer:
         # keyed by seeds: a session's grasps share one sensor and reuse never changes a pixel.
         setup = int(rng.integers(0, 2**31 - 1)) if setup_seed is None else setup_seed
         self._background, self._markers, self._noise = _sensor_setup(width, height, setup)
-        self._marker_radius = 2.0 * self.scale
+        half = 1.6 * self.scale
+        self._square = np.array([[-half, -half], [half, -half], [half, half], [-half, half]], np.float32)
         # Printed labels are flat to the touch: the gel sees them as a smooth surface.
         family = "smooth" if instance.texture == "printed" else instance.texture
         self._texture = _texture(family, instance.texture_seed, width, height)
@@ -147,11 +148,13 @@ class GelSightRenderer:
             # Indentation pushes the gel surface (and its markers) outward from the contact.
             push = -2.5 * self.scale * np.stack([sgx, sgy], axis=1)
             markers = markers + weight[:, None] * shear[None, :] + push
+        # Markers are small dark squares (as printed on real gels), drawn in one fillPoly call
+        # at 1/16 px precision and softened by the optics.
         mask = np.zeros((self.height, self.width), np.uint8)
-        radius = round(self._marker_radius * 16)
-        for x, y in np.round(markers * 16).astype(np.int64):
-            cv2.circle(mask, (int(x), int(y)), radius, 255, -1, cv2.LINE_AA, shift=4)
-        dark = 1.0 - (0.8 / 255.0) * mask.astype(np.float32)
+        corners = np.round((markers[:, None, :] + self._square[None, :, :]) * 16).astype(np.int32)
+        cv2.fillPoly(mask, list(corners), 255, cv2.LINE_AA, shift=4)
+        mask = np.asarray(cv2.GaussianBlur(mask, (3, 3), 0), np.uint8)
+        dark = 1.0 - (0.78 / 255.0) * mask.astype(np.float32)
         img *= dark[..., None]
         img += self._noise[int(self._rng.integers(0, len(self._noise)))]
         return np.clip(img, 0, 255).astype(np.uint8), depth
@@ -173,9 +176,9 @@ def _make_background(width: int, height: int, rng: np.random.Generator) -> Float
 
 
 def _make_markers(width: int, height: int, rng: np.random.Generator) -> FloatImage:
-    """Regular marker grid (14 columns) with a small rotation and per-marker jitter."""
-    spacing = width / 14.0
-    cols = np.arange(14, dtype=np.float32) * spacing + spacing / 2
+    """Regular marker grid (12 columns, as on the real gels) with a small rotation and per-marker jitter."""
+    spacing = width / 12.0
+    cols = np.arange(12, dtype=np.float32) * spacing + spacing / 2
     rows_n = round(height / spacing)
     rows = np.arange(rows_n, dtype=np.float32) * spacing + (height - (rows_n - 1) * spacing) / 2
     gx, gy = np.meshgrid(cols, rows)
