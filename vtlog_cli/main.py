@@ -16,6 +16,7 @@ from vtlog_cli.episode_commands import info, recover, validate
 from vtlog_cli.replay_command import replay
 from vtlog_cli.synth_command import synth
 from vtlog_cli.train_commands import eval_command, train_command
+from vtlog_cli.view_commands import plot, view
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
@@ -39,3 +40,5 @@ cli.add_command(replay)
 cli.add_command(train_command)
 cli.add_command(eval_command)
 bench.add_command(bench_load)
+cli.add_command(view)
+cli.add_command(plot)
