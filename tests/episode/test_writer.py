@@ -58,6 +58,8 @@ def test_keyboard_interrupt_leaves_nothing_behind(tmp_path: Path) -> None:
         sys.path.insert(0, {str(Path(__file__).parents[1])!r})
         from vtlog.episode_writer import EpisodeWriter
         from vtlog import messages
+        # A background job may start with SIGINT ignored; Ctrl-C in a terminal raises KeyboardInterrupt.
+        signal.signal(signal.SIGINT, signal.default_int_handler)
         with EpisodeWriter({str(tmp_path / "e.mcap")!r}) as w:
             for i in range(100):
                 w.write("/gelsight/max_depth", messages.MaxDepth(max_depth_px=i), capture_ns=i + 1)
