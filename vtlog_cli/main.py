@@ -5,6 +5,7 @@ from __future__ import annotations
 import click
 
 from vtlog import __version__
+from vtlog_cli.analysis_commands import attention, noise
 from vtlog_cli.bench import bench
 from vtlog_cli.bench_convert import bench_convert
 from vtlog_cli.bench_decision import decision as bench_decision
@@ -42,3 +43,5 @@ cli.add_command(eval_command)
 bench.add_command(bench_load)
 cli.add_command(view)
 cli.add_command(plot)
+cli.add_command(noise)
+cli.add_command(attention)

@@ -1,0 +1,3 @@
+"""Analyses of trained grasp models on recorded episodes: noise sensitivity, attention rollout."""
+
+from __future__ import annotations

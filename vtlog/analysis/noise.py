@@ -1,0 +1,414 @@
+"""Noise sensitivity of a grasp model (the paper's protocol, Han et al. section on noise).
+
+Gaussian noise of standard deviation sigma, in 0..255 pixel units, is added to every frame
+of the visual or the tactile sequences (pinch and slide), clipped to 0..255. Per episode,
+modality, sigma and candidate threshold, the model scores `repeats` noisy copies; the
+difference is the mean over the three logits of |mean noisy logit - clean logit|, and its
+share is that difference divided by the mean |clean logit|. Results are averaged per object
+class and over all episodes (share = mean difference / mean |clean logit|).
+
+Each noisy repeat is embedded once and all thresholds are scored in one head call. Noise is
+drawn from a generator seeded by (seed, episode position, modality, sigma), so the same seed
+gives identical numbers and adding a sigma does not change the others.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from vtlog import contract
+from vtlog.analysis.output_files import (
+    SENSORS,
+    ModelInputs,
+    model_inputs,
+    object_class_of,
+    save_figure_atomic,
+    select_episodes,
+    sensor_topic,
+    uses,
+    write_text_atomic,
+)
+from vtlog.episode import Episode
+from vtlog.episode_writer import EpisodeWriter
+from vtlog.errors import VtlogError
+from vtlog.models import GraspOutcomeModel
+from vtlog.replay import find_episodes, load_replay_model
+
+NOISE_MODALITIES = ("visual", "tactile")
+DEFAULT_SIGMAS = (20.0, 50.0, 100.0)
+NOISE_TOPIC_PREFIX = "/analysis/noise/"
+ALL_CLASSES = "all"
+
+
+@dataclass(frozen=True)
+class NoiseRow:
+    """One (modality, sigma, threshold, object class) cell of the noise table."""
+
+    modality: str
+    sigma: float
+    threshold: float
+    object_class: str
+    episodes: int
+    difference: float  # mean over episodes of mean_logits |mean noisy - clean|
+    clean_abs: float  # mean over episodes of mean_logits |clean|
+    share: float  # difference / clean_abs
+
+
+@dataclass
+class NoiseResult:
+    """The whole table of a noise run and where its files went."""
+
+    checkpoint: str
+    model: str
+    modalities: list[str]
+    sigmas: list[float]
+    thresholds: list[float]
+    repeats: int
+    seed: int
+    episodes: list[str]
+    rows: list[NoiseRow]
+    outputs: dict[str, str] = field(default_factory=dict)
+
+    def row(self, modality: str, sigma: float, threshold: float, object_class: str = ALL_CLASSES) -> NoiseRow:
+        """The row of one cell; KeyError if the run has no such cell."""
+        for r in self.rows:
+            if (r.modality, r.sigma, r.threshold, r.object_class) == (
+                modality,
+                sigma,
+                threshold,
+                object_class,
+            ):
+                return r
+        raise KeyError((modality, sigma, threshold, object_class))
+
+    def mean_difference(self, modality: str, sigma: float, object_class: str = ALL_CLASSES) -> float:
+        """Difference averaged over the thresholds."""
+        values = [r.difference for r in self.rows
+                  if (r.modality, r.sigma, r.object_class) == (modality, sigma, object_class)]  # fmt: skip
+        return float(np.mean(values))
+
+    def mean_share(self, modality: str, sigma: float, object_class: str = ALL_CLASSES) -> float:
+        """Share of the clean logits averaged over the thresholds."""
+        values = [r.share for r in self.rows
+                  if (r.modality, r.sigma, r.object_class) == (modality, sigma, object_class)]  # fmt: skip
+        return float(np.mean(values))
+
+
+def parse_modalities(text: str) -> list[str]:
+    """'visual', 'tactile' or 'both' -> the modalities to perturb."""
+    if text == "both":
+        return list(NOISE_MODALITIES)
+    if text not in NOISE_MODALITIES:
+        raise VtlogError(f"unknown modality {text!r}; use visual, tactile or both")
+    return [text]
+
+
+def parse_sigmas(text: str) -> list[float]:
+    """'20,50,100' -> [20.0, 50.0, 100.0]; sigmas are pixel units and must be >= 0."""
+    try:
+        values = [float(part) for part in text.split(",") if part.strip()]
+    except ValueError:
+        raise VtlogError(f"--sigma {text!r}: give comma-separated numbers such as 20,50,100") from None
+    if not values or any(v < 0 or not np.isfinite(v) for v in values):
+        raise VtlogError(f"--sigma {text!r}: give one or more finite values >= 0 (pixel units, 0..255)")
+    return values
+
+
+def add_gaussian_noise(frames: np.ndarray, sigma: float, rng: np.random.Generator) -> np.ndarray:
+    """Frames (any shape, 0..255) plus N(0, sigma^2) per pixel, clipped to 0..255, as float32."""
+    noisy = frames.astype(np.float32) + rng.standard_normal(frames.shape, dtype=np.float32) * np.float32(
+        sigma
+    )
+    return np.clip(noisy, 0.0, 255.0, out=noisy)
+
+
+def noise_rng(seed: int, episode_index: int, modality: str, sigma: float) -> np.random.Generator:
+    """The generator of one (episode, modality, sigma) cell; keyed by value, not by position."""
+    return np.random.default_rng([seed, episode_index, NOISE_MODALITIES.index(modality), round(sigma * 1000)])
+
+
+def _model_tensor(frames: np.ndarray) -> torch.Tensor:
+    # (R, T, H, W, 3) -> (R, T, 3, H, W) float32, the models' raw-pixel input.
+    return torch.from_numpy(np.ascontiguousarray(frames.transpose(0, 1, 4, 2, 3), dtype=np.float32))
+
+
+def _logits(model: GraspOutcomeModel, frames: dict[str, np.ndarray], candidates: torch.Tensor) -> np.ndarray:
+    """Frames (R, T, H, W, 3) per used sequence -> logits (R, K, 3): one embed, one head call."""
+    tensors = {name: _model_tensor(array) for name, array in frames.items()}
+    with torch.inference_mode():
+        fused = model.embed(
+            tensors.get("pinch_visual"), tensors.get("pinch_tactile"),
+            tensors.get("slide_visual"), tensors.get("slide_tactile"),
+        )  # fmt: skip
+        logits = model.score_thresholds(fused, candidates)
+    return logits.float().numpy().astype(np.float64)
+
+
+def episode_noise(
+    model: GraspOutcomeModel,
+    inputs: ModelInputs,
+    *,
+    modality: str,
+    sigma: float,
+    candidates: np.ndarray,
+    repeats: int,
+    rng: np.random.Generator,
+    batch: int = 10,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per threshold: (mean over logits |mean noisy - clean|, mean over logits |clean|), each (K,)."""
+    if not uses(model, modality):
+        raise VtlogError(f"the checkpoint is a {model.spec.modality} model; it reads no {modality} frames")
+    thresholds = torch.tensor(candidates, dtype=torch.float32)
+    clean_frames = {name: array[None] for name, array in inputs.frames.items()}
+    clean = _logits(model, clean_frames, thresholds)[0]
+    total = np.zeros_like(clean)
+    done = 0
+    while done < repeats:
+        # Repeats go through the encoder as one batch (chunked to bound memory on big models).
+        count = min(batch, repeats - done)
+        frames: dict[str, np.ndarray] = {}
+        for name, array in inputs.frames.items():
+            stacked = np.repeat(array[None], count, axis=0)
+            frames[name] = add_gaussian_noise(stacked, sigma, rng) if name.endswith(modality) else stacked
+        total += _logits(model, frames, thresholds).sum(axis=0)
+        done += count
+    mean_noisy = total / repeats
+    return np.abs(mean_noisy - clean).mean(axis=-1), np.abs(clean).mean(axis=-1)
+
+
+def run_noise_analysis(
+    data: Sequence[Path],
+    *,
+    checkpoint: Path,
+    out_dir: Path,
+    modalities: Sequence[str] = ("tactile",),
+    sigmas: Sequence[float] = DEFAULT_SIGMAS,
+    thresholds: np.ndarray,
+    repeats: int = 10,
+    seed: int = 0,
+    episodes: Sequence[str] = (),
+    frames_mcap: bool = False,
+    overwrite: bool = False,
+    progress: bool = True,
+) -> NoiseResult:
+    """Run the noise protocol on every episode under `data`; write CSV, JSON, PNG (and MCAP)."""
+    if repeats < 1:
+        raise VtlogError(f"--repeats must be at least 1, got {repeats}")
+    if not sigmas:
+        raise VtlogError("give at least one sigma")
+    if len(thresholds) == 0:
+        raise VtlogError("give at least one threshold")
+    for modality in modalities:
+        if modality not in NOISE_MODALITIES:
+            raise VtlogError(f"unknown modality {modality!r}; use visual, tactile or both")
+    model, config = load_replay_model(checkpoint, "cpu")
+    model.eval()
+    for modality in modalities:
+        if not uses(model, modality):
+            raise VtlogError(
+                f"--modality {modality}: the checkpoint is a {model.spec.modality} model and reads no "
+                f"{modality} frames; choose {'tactile' if modality == 'visual' else 'visual'}",
+                path=checkpoint,
+            )
+    found = select_episodes(find_episodes(data), episodes)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    csv_path, json_path, png_path = out_dir / "noise.csv", out_dir / "noise.json", out_dir / "noise.png"
+    if not overwrite:
+        for path in (csv_path, json_path, png_path):
+            if path.exists():
+                raise VtlogError("exists; pass --force to replace it", path=path)
+
+    # (modality, sigma, class) -> list of per-episode (difference (K,), clean_abs (K,))
+    cells: dict[tuple[str, float, str], list[tuple[np.ndarray, np.ndarray]]] = {}
+    names: list[str] = []
+    work = [(i, p) for i, (p, _) in enumerate(found)]
+    bar = tqdm(
+        total=len(work) * len(modalities) * len(sigmas), desc="noise", unit="cell", disable=not progress
+    )
+    for index, path in work:
+        episode = Episode.open(path)
+        inputs = model_inputs(episode, model)
+        object_class = object_class_of(episode)
+        names.append(str(path))
+        for modality in modalities:
+            for sigma in sigmas:
+                rng = noise_rng(seed, index, modality, sigma)
+                cell = episode_noise(
+                    model, inputs, modality=modality, sigma=sigma, candidates=thresholds,
+                    repeats=repeats, rng=rng,
+                )  # fmt: skip
+                for key in (object_class, ALL_CLASSES):
+                    cells.setdefault((modality, float(sigma), key), []).append(cell)
+                bar.update()
+    bar.close()
+
+    rows: list[NoiseRow] = []
+    classes = [*sorted({c for _, _, c in cells} - {ALL_CLASSES}), ALL_CLASSES]
+    for modality in modalities:
+        for sigma in sigmas:
+            for object_class in classes:
+                per_episode = cells.get((modality, float(sigma), object_class))
+                if not per_episode:
+                    continue
+                difference = np.mean([d for d, _ in per_episode], axis=0)
+                clean_abs = np.mean([c for _, c in per_episode], axis=0)
+                for k, threshold in enumerate(thresholds):
+                    share = float(difference[k] / clean_abs[k]) if clean_abs[k] > 0 else float("nan")
+                    rows.append(NoiseRow(modality, float(sigma), float(threshold), object_class,
+                                         len(per_episode), float(difference[k]), float(clean_abs[k]), share))  # fmt: skip
+    result = NoiseResult(
+        checkpoint=str(checkpoint),
+        model=config.spec.family,
+        modalities=list(modalities),
+        sigmas=[float(s) for s in sigmas],
+        thresholds=[float(t) for t in thresholds],
+        repeats=repeats,
+        seed=seed,
+        episodes=names,
+        rows=rows,
+    )
+    write_noise_csv(result, csv_path)
+    plot_noise(result, png_path)
+    result.outputs = {"csv": str(csv_path), "json": str(json_path), "png": str(png_path)}
+    if frames_mcap:
+        first, base = found[0]
+        target = out_dir / "frames" / first.relative_to(base)
+        write_noisy_frames(first, model, target, modalities=modalities, sigmas=sigmas, seed=seed,
+                           overwrite=overwrite)  # fmt: skip
+        result.outputs["frames_mcap"] = str(target)
+    write_text_atomic(json_path, json.dumps(_json_ready(asdict(result)), indent=2) + "\n")
+    return result
+
+
+def _json_ready(value: object) -> object:
+    # NaN (an all-zero clean logit row) is not JSON: write null.
+    if isinstance(value, dict):
+        return {k: _json_ready(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_json_ready(v) for v in value]
+    if isinstance(value, float) and not np.isfinite(value):
+        return None
+    return value
+
+
+def write_noise_csv(result: NoiseResult, path: Path) -> None:
+    """One line per (modality, sigma, threshold, object class)."""
+    buffer = io.StringIO()
+    writer = csv.writer(buffer, lineterminator="\n")
+    writer.writerow(["modality", "sigma", "threshold", "object_class", "episodes",
+                     "difference", "clean_abs", "share"])  # fmt: skip
+    for r in result.rows:
+        writer.writerow([r.modality, f"{r.sigma:g}", f"{r.threshold:g}", r.object_class, r.episodes,
+                         f"{r.difference:.6g}", f"{r.clean_abs:.6g}", f"{r.share:.6g}"])  # fmt: skip
+    write_text_atomic(path, buffer.getvalue())
+
+
+def plot_noise(result: NoiseResult, path: Path) -> None:
+    """Difference (top) and its share of the clean logits (bottom) against threshold; one
+    line per sigma, one column per modality; all episodes."""
+    import matplotlib
+
+    matplotlib.use("Agg")  # files only, no display
+    import matplotlib.pyplot as plt
+
+    columns = len(result.modalities)
+    figure, axes = plt.subplots(2, columns, figsize=(5.2 * columns, 7), squeeze=False, sharex=True)
+    colours = plt.get_cmap("viridis")(np.linspace(0.0, 0.85, len(result.sigmas)))
+    for col, modality in enumerate(result.modalities):
+        top, bottom = axes[0][col], axes[1][col]
+        for colour, sigma in zip(colours, result.sigmas, strict=True):
+            rows = [r for r in result.rows
+                    if r.modality == modality and r.sigma == sigma and r.object_class == ALL_CLASSES]  # fmt: skip
+            x = [r.threshold for r in rows]
+            top.plot(x, [r.difference for r in rows], marker="o", color=colour, label=f"sigma {sigma:g}")
+            bottom.plot(x, [100 * r.share for r in rows], marker="o", color=colour, label=f"sigma {sigma:g}")
+        count = len(result.episodes)
+        top.set_title(f"{modality} noise ({count} episode{'s' * (count != 1)}, {result.repeats} repeats)")
+        top.set_ylabel("mean |noisy - clean| logit")
+        bottom.set_ylabel("share of mean |clean logit| (%)")
+        bottom.set_xlabel("force threshold (GelSight max depth, px)")
+        for ax in (top, bottom):
+            ax.grid(alpha=0.3)
+            ax.set_ylim(bottom=0)
+            ax.legend(fontsize=8)
+    figure.suptitle(f"Noise sensitivity of {result.model} ({Path(result.checkpoint).name})")
+    figure.tight_layout()
+    save_figure_atomic(figure, path)
+    plt.close(figure)
+
+
+def _encode_png(image: np.ndarray) -> bytes:
+    ok, buffer = cv2.imencode(".png", cv2.cvtColor(image, cv2.COLOR_RGB2BGR))
+    if not ok:
+        raise VtlogError("could not encode a noisy frame as PNG")
+    return bytes(buffer.tobytes())
+
+
+def noise_topic(sigma: float, modality: str) -> str:
+    """E.g. '/analysis/noise/sigma_100/gelsight/image' (a '.' in sigma becomes 'p')."""
+    label = f"{sigma:g}".replace(".", "p")
+    return f"{NOISE_TOPIC_PREFIX}sigma_{label}{sensor_topic(modality)}"
+
+
+def write_noisy_frames(
+    source: Path,
+    model: GraspOutcomeModel,
+    target: Path,
+    *,
+    modalities: Sequence[str],
+    sigmas: Sequence[float],
+    seed: int,
+    overwrite: bool = False,
+) -> Path:
+    """A copy of `source` with one noisy copy of every selected model frame per sigma, as
+    CompressedImage (PNG) topics such as /analysis/noise/sigma_100/gelsight/image."""
+    episode = Episode.open(source)
+    inputs = model_inputs(episode, model)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    with EpisodeWriter(target, overwrite=overwrite) as writer:
+        writer.copy_from(
+            source, exclude_topics=frozenset(t for t in episode.topics if t.startswith(NOISE_TOPIC_PREFIX))
+        )
+        for modality in modalities:
+            frame_id = contract.FRAME_IDS[sensor_topic(modality)]
+            for sigma in sigmas:
+                rng = noise_rng(seed, 0, modality, sigma)
+                shown: list[tuple[int, np.ndarray]] = []
+                for phase in ("pinch", "slide"):
+                    name = f"{phase}_{modality}"
+                    noisy = add_gaussian_noise(inputs.frames[name], sigma, rng)
+                    shown.extend(zip(inputs.capture_ns[name], noisy, strict=True))
+                for capture_ns, frame in sorted(shown, key=lambda item: item[0]):
+                    writer.write_compressed_image(
+                        noise_topic(sigma, modality), _encode_png(np.rint(frame).astype(np.uint8)),
+                        image_format="png", frame_id=frame_id, capture_ns=capture_ns,
+                    )  # fmt: skip
+    return target
+
+
+__all__ = [
+    "DEFAULT_SIGMAS",
+    "NOISE_MODALITIES",
+    "SENSORS",
+    "NoiseResult",
+    "NoiseRow",
+    "add_gaussian_noise",
+    "episode_noise",
+    "noise_topic",
+    "parse_modalities",
+    "parse_sigmas",
+    "plot_noise",
+    "run_noise_analysis",
+    "write_noise_csv",
+    "write_noisy_frames",
+]
