@@ -24,7 +24,7 @@ def test_noise_is_clipped_to_pixel_range_and_zero_sigma_is_identity() -> None:
     noisy = add_gaussian_noise(frames, 100.0, np.random.default_rng(0))
     assert noisy.dtype == np.float32 and noisy.min() == 0.0 and noisy.max() == 255.0
     assert np.all((noisy >= 0) & (noisy <= 255))
-    assert 0 < np.mean(noisy[:, 2] != 128)  # the mid value is perturbed, not just clipped
+    assert np.mean(noisy[:, 2] != 128) > 0  # the mid value is perturbed, not just clipped
     np.testing.assert_array_equal(add_gaussian_noise(frames, 0.0, np.random.default_rng(0)), frames)
 
 
@@ -48,7 +48,7 @@ def test_difference_is_zero_at_sigma_zero_and_grows_with_sigma(noise_run: Path) 
         assert by_sigma[0.0] < 1e-5
         assert 1e-4 < by_sigma[20.0] < by_sigma[50.0] < by_sigma[100.0], by_sigma
     shares = [r["share"] for r in rows if r["sigma"] == 100.0]
-    assert all(0 < s for s in shares)
+    assert all(s > 0 for s in shares)
 
 
 def test_csv_json_png_and_per_class_rows(noise_run: Path) -> None:

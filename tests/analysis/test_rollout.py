@@ -60,7 +60,8 @@ def _dense_timesformer(blocks: list[BlockAttention]) -> np.ndarray:
                 m_s[1 + t * N + n, 1 + t * N : 1 + (t + 1) * N] = st[1 + n, 1:]
         product = m_s @ m_t @ product
     patches = product[0, 1:]
-    return (patches / patches.sum()).reshape(T, N)
+    result: np.ndarray = (patches / patches.sum()).reshape(T, N)
+    return result
 
 
 def _dense_vivit(blocks: list[BlockAttention]) -> np.ndarray:
@@ -78,7 +79,8 @@ def _dense_vivit(blocks: list[BlockAttention]) -> np.ndarray:
                     m_t[t * N + n, u * N + n] = temporal[n, t, u]
         product = (0.5 * np.eye(size) + 0.25 * m_s + 0.25 * m_t) @ product
     relevance = product.mean(axis=0)
-    return (relevance / relevance.sum()).reshape(T, N)
+    result: np.ndarray = (relevance / relevance.sum()).reshape(T, N)
+    return result
 
 
 def test_timesformer_rollout_equals_the_explicit_matrix_product() -> None:
