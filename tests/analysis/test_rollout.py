@@ -33,7 +33,8 @@ def _softmax(shape: tuple[int, ...], generator: torch.Generator) -> torch.Tensor
 
 def _with_residual(a: np.ndarray) -> np.ndarray:
     mixed = (a + np.eye(a.shape[-1])) / 2
-    return mixed / mixed.sum(-1, keepdims=True)
+    result: np.ndarray = mixed / mixed.sum(-1, keepdims=True)
+    return result
 
 
 def _dense_timesformer(blocks: list[BlockAttention]) -> np.ndarray:

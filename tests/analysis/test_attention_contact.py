@@ -1,0 +1,86 @@
+"""Does the rollout mean something? On simulated grasps, with a tiny tactile-only TimeSformer
+trained briefly, the spatial attention mass inside the true contact region of the tactile
+frames (simulator depth > 0.05 px at the selected frames) should exceed its area share.
+
+Measured (8 simulated apple/tomato grasps, 40 full-batch Adam steps at lr 3e-3 on every
+(episode, candidate threshold) pair labelled from the true safe interval, qkv init x15):
+mean mass 0.0673 vs mean area share 0.0669 (ratio 1.005). Untrained, x1 init trained for 20
+epochs with `vtlog train`, and x5 init all gave ratio 1.000: a tiny model trained this briefly
+keeps near-uniform attention and learns through the value path. The assertion (mass at least
+1.2 x area share) therefore fails today and is marked xfail(strict): it turns into a failure
+the day a training recipe makes the model attend to contact, so this file must then be updated.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from vtlog.analysis.attention import episode_rollout, pixel_attention
+from vtlog.analysis.output_files import model_inputs
+from vtlog.conversion import convert_sources
+from vtlog.episode import Episode
+from vtlog.manifest import read_manifest
+from vtlog.models import build_grasp_model
+from vtlog.sim import read_depth_maps, read_truth, synthesize
+
+CONTACT_DEPTH_PX = 0.05
+CANDIDATES = np.arange(4.0, 17.0)
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="tiny briefly-trained models keep uniform attention (ratio 1.005)")
+def test_tactile_attention_mass_in_contact_exceeds_area_share(tmp_path: Path) -> None:
+    sim, out = tmp_path / "sim", tmp_path / "episodes"
+    synthesize("fruit", sim, episodes=8, classes=["apple", "tomato"], seed=0, jobs=2, progress=False)
+    convert_sources([sim], out, jobs=2, progress=False)
+    truth = read_truth(sim)["episodes"]
+    entries = read_manifest(out)
+
+    torch.manual_seed(0)
+    model = build_grasp_model("timesformer", "tiny", "tactile")
+    with torch.no_grad():
+        for name, parameter in model.named_parameters():
+            if "qkv" in name:
+                parameter.mul_(15.0)  # start from content-dependent attention
+    pinch: list[torch.Tensor] = []
+    slide: list[torch.Tensor] = []
+    labels: list[list[int]] = []
+    for entry in entries:
+        inputs = model_inputs(Episode.open(out / entry.path), model).tensors()
+        pinch_tactile, slide_tactile = inputs["pinch_tactile"], inputs["slide_tactile"]
+        assert pinch_tactile is not None and slide_tactile is not None
+        pinch.append(pinch_tactile)
+        slide.append(slide_tactile)
+        low, high = truth[entry.source]["safe_interval"]
+        high = np.inf if high is None else high
+        labels.append([0 if c < low else (2 if c > high else 1) for c in CANDIDATES])
+    frames_p, frames_s, target = torch.cat(pinch), torch.cat(slide), torch.tensor(labels)
+    thresholds = torch.tensor(CANDIDATES, dtype=torch.float32)
+    optimiser = torch.optim.Adam(model.parameters(), lr=3e-3)
+    model.train()
+    for _ in range(40):
+        logits = model.score_thresholds(model.embed(None, frames_p, None, frames_s), thresholds)
+        loss = torch.nn.functional.cross_entropy(logits.reshape(-1, 3), target.reshape(-1))
+        optimiser.zero_grad()
+        loss.backward()
+        optimiser.step()
+    model.eval()
+
+    masses, areas = [], []
+    for entry in entries:
+        rollouts = episode_rollout(model, Episode.open(out / entry.path))
+        depth_maps = read_depth_maps(sim, truth[entry.source])
+        for name in ("pinch_tactile", "slide_tactile"):
+            result = rollouts[name]
+            depth = depth_maps[f"{name.split('_')[0]}_depth"]
+            for k, index in enumerate(result.frame_indices):
+                contact = depth[index].astype(np.float32) > CONTACT_DEPTH_PX
+                if contact.any():
+                    masses.append(pixel_attention(result.spatial[k], (200, 150))[contact].sum())
+                    areas.append(contact.mean())
+    assert len(masses) > 50
+    assert np.mean(masses) > 1.2 * np.mean(areas), (np.mean(masses), np.mean(areas))
