@@ -207,12 +207,15 @@ def episode_rollout(model: GraspOutcomeModel, episode: Episode) -> dict[str, Seq
 # -- pictures ----------------------------------------------------------------------------------
 def overlay(frame: np.ndarray, spatial_map: np.ndarray) -> np.ndarray:
     """RGB uint8 frame (H, W, 3) with the map (grid_h, grid_w) as a jet heat map blended on top
-    (smoothly upsampled, scaled to the frame's own maximum so every frame shows its pattern)."""
+    (smoothly upsampled). The scale is fixed relative to uniform attention, on a log2 axis:
+    uniform is mid (green), 4x uniform or more is red, 1/4 or less is blue, so a near-uniform
+    map looks uniform instead of being stretched to its own extremes."""
     from matplotlib import colormaps
 
     height, width = frame.shape[:2]
-    heat = cv2.resize(spatial_map.astype(np.float32), (width, height), interpolation=cv2.INTER_CUBIC)
-    heat = np.clip(heat / max(float(heat.max()), 1e-12), 0.0, 1.0)
+    relative_grid = spatial_map.astype(np.float32) * spatial_map.size  # 1.0 = uniform
+    relative = cv2.resize(relative_grid, (width, height), interpolation=cv2.INTER_CUBIC)
+    heat = np.clip(0.5 + np.log2(np.maximum(relative, 1e-6)) / 4.0, 0.0, 1.0)
     colour = colormaps["jet"](heat)[..., :3] * 255.0
     blended = (1 - OVERLAY_ALPHA) * frame.astype(np.float32) + OVERLAY_ALPHA * colour
     return np.clip(np.rint(blended), 0, 255).astype(np.uint8)
