@@ -48,6 +48,10 @@ ROLE_TOPICS = {
 RAW_LAYOUT = {"rgb8": 3, "bgr8": 3, "mono8": 1, "16UC1": 2}  # bytes per pixel
 PHASE_EVENTS = {f"{p}_{edge}" for p in contract.PHASES for edge in ("start", "end")}
 OUTCOME_CODES = {name: index for index, name in enumerate(contract.OUTCOMES)}
+# A phase event (std_msgs/String, no header) carries only its bag time, which lags the moment it
+# marks by the transport latency; image stamps are capture times. Frames captured up to this
+# long before an event's bag time still belong to the phase it starts (less than a 30 Hz period).
+PHASE_SLACK_NS = 25_000_000
 
 
 def _is_ros2_bag(path: Path) -> bool:
@@ -195,44 +199,19 @@ class RosbagConverter:
                 raise SourceFormatError(
                     "has neither a phase nor a label topic to split it into grasps", path=bag
                 )
+            decision_topic = roles.get("decision")
+            wanted += [c for c in reader.connections if decision_topic and c.topic == decision_topic]
             events = []
             for connection, log_ns, raw in reader.messages(connections=wanted):
                 message: Any = reader.deserialize(raw, connection.msgtype)
-                events.append((connection.topic == roles.get("phase"), log_ns, str(message.data)))
+                kind = {roles.get("phase"): "phase", roles.get("label"): "label"}.get(
+                    connection.topic, "decision"
+                )
+                events.append((kind, log_ns, str(message.data)))
+            bag_start, bag_end = reader.start_time, reader.end_time
         finally:
             reader.close()
-        windows: list[tuple[int, int, str, str | None]] = []
-        if "phase" not in roles:
-            label_start = reader.start_time
-            for _, log_ns, text in events:
-                windows.append((label_start, log_ns, _label_object(text), None))
-                label_start = log_ns + 1
-            return windows, roles
-        start: int | None = None
-        grasp_end: int | None = None
-        for is_phase, log_ns, text in events:
-            if is_phase:
-                if text not in PHASE_EVENTS:
-                    raise SourceFormatError(
-                        f"unknown phase event {text!r} on {roles['phase']} at log time {log_ns}", path=bag
-                    )
-                if text.endswith("_start") and (start is None or grasp_end is not None):
-                    if start is not None and grasp_end is not None:
-                        windows.append(
-                            (start, grasp_end, "unknown", f"{bag}: grasp ending at {grasp_end} has no label")
-                        )
-                    start, grasp_end = log_ns, None
-                elif text == "grasp_end" and start is not None:
-                    grasp_end = log_ns
-            elif start is not None and grasp_end is not None:
-                windows.append((start, log_ns, _label_object(text), None))
-                start = grasp_end = None
-        if start is not None:
-            end = grasp_end if grasp_end is not None else reader.end_time
-            windows.append(
-                (start, end, "unknown", f"{bag}: grasp starting at {start} has no grasp_end and label")
-            )
-        return windows, roles
+        return _split_grasps(bag, events, "phase" in roles, bag_start, bag_end), roles
 
     def convert(self, episode: EpisodeSource, out_path: Path, overwrite: bool = False) -> ConvertedEpisode:
         """Write one grasp of the bag as an episode."""
@@ -249,13 +228,14 @@ class RosbagConverter:
             raw_images = any(c.msgtype == IMAGE for c in connections)
             phases: dict[str, list[int]] = {}
             gelsight_stamps: list[int] = []
+            image_stamps: list[int] = []
             label: dict[str, Any] | None = None
             counts: dict[str, int] = {}
             with EpisodeWriter(
                 out_path, overwrite=overwrite, compression="zstd" if raw_images else "none"
             ) as writer:
                 for connection, log_ns, raw in reader.messages(
-                    connections=connections, start=start_ns, stop=end_ns + 1
+                    connections=connections, start=start_ns - PHASE_SLACK_NS, stop=end_ns + 1
                 ):
                     role = by_topic[connection.topic]
                     message: Any = reader.deserialize(raw, connection.msgtype)
@@ -267,6 +247,7 @@ class RosbagConverter:
                             writer, bag, where, topic, connection.msgtype, message, capture_ns, log_ns, role
                         )
                         counts[role] = counts.get(role, 0) + 1
+                        image_stamps.append(capture_ns)
                         if role == "gelsight":
                             gelsight_stamps.append(capture_ns)
                     elif role == "gripper_state":
@@ -289,7 +270,7 @@ class RosbagConverter:
                     elif role == "label":
                         label = _parse_json(bag, where, str(message.data))
                         writer.write(topic, _grasp_label(bag, where, label), capture_ns=log_ns)
-                if label is None:
+                if label is None and "grasp_start" in phases:
                     raise SourceFormatError(
                         f"grasp {start_ns}..{end_ns} has no label on {roles.get('label')}", path=bag
                     )
@@ -298,7 +279,7 @@ class RosbagConverter:
                         raise SourceFormatError(
                             f"grasp {start_ns}..{end_ns} has no {roles[missing]} frames", path=bag
                         )
-                segments = _segments(phases, gelsight_stamps)
+                segments = _segments(phases, gelsight_stamps, image_stamps)
                 for phase, seg_start, seg_end, frames in segments:
                     writer.write(
                         contract.GRASP_PHASE,
@@ -310,7 +291,7 @@ class RosbagConverter:
                     "dataset": episode.dataset,
                     "format": NAME,
                     "object": episode.object,
-                    "object_class": str(label.get("object", episode.object)),
+                    "object_class": str(label.get("object", episode.object)) if label else episode.object,
                     "episode_id": episode.episode_id,
                     "kind": "grasp",
                     "source": episode.source,
@@ -324,15 +305,65 @@ class RosbagConverter:
                 writer.add_metadata(contract.EPISODE_METADATA, info)
         finally:
             reader.close()
-        labels = {
-            "outcome": str(label["outcome"]),
-            "status_code": OUTCOME_CODES[str(label["outcome"])],
-            "force_threshold": float(label.get("threshold") or 0.0),
-            "object_class": info["object_class"],
-        }
+        # An exploration the robot declined to grasp has no outcome label.
+        labels: dict[str, Any] = {"object_class": info["object_class"]}
+        if label is not None:
+            labels.update(
+                outcome=str(label["outcome"]),
+                status_code=OUTCOME_CODES[str(label["outcome"])],
+                force_threshold=float(label.get("threshold") or 0.0),
+            )
         return ConvertedEpisode(
             labels, info, {ROLE_TOPICS[r].split("/")[1] + ":" + r: n for r, n in counts.items()}
         )
+
+
+def _split_grasps(
+    bag: Path, events: list[tuple[str, int, str]], has_phases: bool, bag_start: int, bag_end: int
+) -> list[tuple[int, int, str, str | None]]:
+    """(start, end, object, problem) per grasp from the phase, label and decision events.
+
+    An episode runs from its first `*_start` to the label after `grasp_end`. An exploration
+    the robot declined to grasp (its decision was null: no grasp phase, no label) is an
+    episode too, ending at its last event; replay compares its own decision with the robot's.
+    """
+    windows: list[tuple[int, int, str, str | None]] = []
+    if not has_phases:
+        label_start = bag_start
+        for kind, log_ns, text in events:
+            if kind == "label":
+                windows.append((label_start, log_ns, _label_object(text), None))
+                label_start = log_ns + 1
+        return windows
+    start: int | None = None
+    grasp_started = grasp_ended = False
+    last = 0
+    for kind, log_ns, text in events:
+        if kind == "phase" and text not in PHASE_EVENTS:
+            raise SourceFormatError(f"unknown phase event {text!r} at log time {log_ns}", path=bag)
+        if kind == "phase" and text == "pinch_start" and start is not None:
+            # A new exploration begins: close the previous one.
+            problem = None if not grasp_started else f"{bag}: grasp ending at {last} has no label"
+            windows.append((start, last, "unknown", problem))
+            start = None
+        if kind == "phase" and text.endswith("_start") and start is None:
+            start, grasp_started, grasp_ended = log_ns, False, False
+        if start is None:
+            continue
+        last = log_ns
+        if kind == "phase" and text == "grasp_start":
+            grasp_started = True
+        elif kind == "phase" and text == "grasp_end":
+            grasp_ended = True
+        elif kind == "label" and grasp_ended:
+            windows.append((start, log_ns, _label_object(text), None))
+            start = None
+    if start is not None:
+        problem = (
+            None if not grasp_started else f"{bag}: grasp starting at {start} has no grasp_end and label"
+        )
+        windows.append((start, last if not grasp_started else bag_end, "unknown", problem))
+    return windows
 
 
 def _label_object(text: str) -> str:
@@ -440,14 +471,20 @@ def _write_image(
     writer.write(topic, raw, capture_ns=capture_ns, log_ns=log_ns)
 
 
-def _segments(phases: dict[str, list[int]], gelsight_stamps: list[int]) -> list[tuple[str, int, int, int]]:
-    """(phase, start, end, frame count) from *_start/*_end events; one 'grasp' segment over
-    all frames when the bag publishes no phases."""
+def _segments(
+    phases: dict[str, list[int]], gelsight_stamps: list[int], image_stamps: list[int]
+) -> list[tuple[str, int, int, int]]:
+    """(phase, start, end, GelSight frame count) in capture time from *_start/*_end events: a
+    segment spans the image frames captured from its start event (less PHASE_SLACK_NS) to its
+    end event, so `Episode.frames(sensor, phase)` finds every frame of the action. One 'grasp'
+    segment over all frames when the bag publishes no phases."""
     result = []
     for phase in contract.PHASES:
         starts, ends = phases.get(f"{phase}_start"), phases.get(f"{phase}_end")
         if starts and ends and ends[-1] >= starts[0]:
-            start, end = starts[0], ends[-1]
+            low, high = starts[0] - PHASE_SLACK_NS, ends[-1]
+            inside = [s for s in image_stamps if low <= s <= high]
+            start, end = (min(inside), max(inside)) if inside else (starts[0], ends[-1])
             result.append((phase, start, end, sum(start <= s <= end for s in gelsight_stamps)))
     if not result and gelsight_stamps:
         result.append(("grasp", min(gelsight_stamps), max(gelsight_stamps), len(gelsight_stamps)))

@@ -453,6 +453,8 @@ def _attach_source_roots(replays: list[EpisodeReplay], data: Sequence[Path]) -> 
                 entries = read_manifest(candidate)
             except (VtlogError, OSError):
                 continue
+            if not entries:
+                continue  # no manifest here: look further up
             for entry in entries:
                 roots[str((candidate / entry.path).resolve())] = entry.source_root
             break

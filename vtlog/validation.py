@@ -74,6 +74,16 @@ def image_problem(schema_name: str, message: Any) -> str | None:
     return None
 
 
+def _robot_declined(episode: Episode) -> bool:
+    """An exploration the robot chose not to grasp has no outcome to label: no grasp phase and
+    a recorded robot decision without a threshold."""
+    if not episode.has(contract.ROBOT_DECISION) or not episode.has(contract.GRASP_PHASE):
+        return False
+    if any(segment.phase == "grasp" for segment in episode.phases):
+        return False
+    return not any(m.message.decided for m in episode.messages(contract.ROBOT_DECISION))
+
+
 def validate_episode(path: str | Path, *, decode_images: bool = True) -> ValidationReport:
     """Check one episode file; never raises for a bad file, the report lists what is wrong."""
     file_path = Path(path)
@@ -92,7 +102,9 @@ def validate_episode(path: str | Path, *, decode_images: bool = True) -> Validat
     for topic in contract.REQUIRED_TOPICS:
         if topic not in topics or topics[topic].message_count == 0:
             report.add("topic", f"required topic {topic} is missing")
-    if not (episode.has(contract.GRASP_LABEL) or episode.has(contract.SLIP_LABEL)):
+    if not (episode.has(contract.GRASP_LABEL) or episode.has(contract.SLIP_LABEL)) and not _robot_declined(
+        episode
+    ):
         report.add("topic", f"no label: neither {contract.GRASP_LABEL} nor {contract.SLIP_LABEL} is present")
     for topic, info in topics.items():
         allowed = contract.TOPIC_SCHEMAS.get(topic)
