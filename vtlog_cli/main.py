@@ -13,6 +13,7 @@ from vtlog_cli.bench_io import bench_io
 from vtlog_cli.bench_load import bench_load
 from vtlog_cli.bench_synth import bench_synth
 from vtlog_cli.convert_commands import convert, export
+from vtlog_cli.demo_command import demo
 from vtlog_cli.episode_commands import info, recover, validate
 from vtlog_cli.replay_command import replay
 from vtlog_cli.synth_command import synth
@@ -45,3 +46,4 @@ cli.add_command(view)
 cli.add_command(plot)
 cli.add_command(noise)
 cli.add_command(attention)
+cli.add_command(demo)

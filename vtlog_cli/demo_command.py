@@ -1,0 +1,59 @@
+"""`vtlog demo`: the main job, on a built-in simulated sample."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from vtlog_cli.errors import reported_errors
+
+
+@click.command()
+@click.option(
+    "-o",
+    "--output",
+    "out_dir",
+    type=click.Path(path_type=Path, file_okay=False),
+    default=Path("vtlog-demo"),
+    show_default=True,
+    help="Folder for everything the demo writes.",
+)
+@click.option(
+    "--quick", is_flag=True, help="A smaller run (under 2 minutes on 2 cores); figures are noisier."
+)
+@click.option("--seed", type=int, default=0, show_default=True)
+@click.option(
+    "--jobs", type=int, default=2, show_default=True, help="Worker processes for simulation and conversion."
+)
+@click.option("--force", is_flag=True, help="Replace OUTPUT if it is not empty.")
+@click.option("--no-progress", is_flag=True, help="No progress bars.")
+def demo(out_dir: Path, quick: bool, seed: int, jobs: int, force: bool, no_progress: bool) -> None:
+    """Simulate, convert, train, replay, test noise, roll out attention, and report."""
+    from vtlog.demo import run_demo
+
+    with reported_errors():
+        result = run_demo(
+            out_dir, quick=quick, seed=seed, jobs=jobs, force=force, echo=click.echo, progress=not no_progress
+        )
+    f = result.figures
+    click.echo("")
+    click.echo(f"report: {result.report}")
+    click.echo(
+        f"  held-out kiwi outcome accuracy {100 * (f['test_outcome_accuracy'] or 0):.1f}% (chance 33.3%)"
+    )
+    if f.get("success"):
+        s = f["success"]
+        click.echo(
+            f"  grasp success vs truth: paper rule {100 * s['paper']['success']:.1f}%, interval rule "
+            f"{100 * s['interval']['success']:.1f}%, best fixed threshold {100 * s['best_fixed']['success']:.1f}%"
+        )
+    click.echo(f"episodes: {result.episodes_dir}")
+    click.echo(f"plots:    {', '.join(str(p) for p in result.plots)}")
+    click.echo("open it:")
+    if result.recording:
+        click.echo(f"  rerun {result.recording}")
+    click.echo(
+        f"  Foxglove: open the files in {result.out_dir / 'replay' / 'episodes'} and import the layout {result.foxglove_layout}"
+    )
+    click.echo(f"finished in {f['wall_seconds']} s")
