@@ -125,7 +125,9 @@ class CameraRenderer:
 
     def render(self, frame: CameraFrame) -> ByteImage:
         """One BGR 640x480 frame."""
-        img = self._background.copy()
+        k = int(self._rng.integers(0, 2))
+        # Adding the noise makes the frame's copy of the backdrop (one pass instead of two).
+        img = np.asarray(cv2.add(self._background, self._noise[k]), np.uint8)
         x0, y0, width, height, sw = self._object_rect(frame)
         if width != sw or height != self._mask.shape[0]:
             sprite = np.asarray(
@@ -152,8 +154,6 @@ class CameraRenderer:
             cv2.rectangle(img, pad, corner, pad_colour, -1)
             if is_gel:
                 cv2.rectangle(img, pad, corner, (120, 255, 120), 2)
-        k = int(self._rng.integers(0, 2))
-        cv2.add(img, self._noise[k], dst=img)
         cv2.subtract(img, self._noise[1 - k], dst=img)
         return img
 
