@@ -39,7 +39,7 @@ GEL_PX_PER_MM = 12.5
 """In-plane GelSight pixels per mm (200 px across a 16 mm pad)."""
 TANGENTIAL_PX_PER_MM = 6.0
 """Marker shear per mm of stuck sliding."""
-SHEAR_PX_PER_N = 2.5
+SHEAR_PX_PER_N = 4.0
 """Shear plateau per newton of friction force."""
 LIFT_FRAMES = 21
 LIFT_KEY_OFFSET = 5
@@ -164,7 +164,7 @@ def slide_states(
     inst: ObjectInstance, rng: np.random.Generator, centre: tuple[float, float]
 ) -> list[SceneState]:
     """The 30 states of the exploratory slide along the object."""
-    hold = 0.9 * float(rng.uniform(0.95, 1.05))
+    hold = 1.0 * float(rng.uniform(0.95, 1.05))
     depth = float(inst.gel_depth_px(hold))
     shear_max = SHEAR_PX_PER_N * inst.friction * float(force_at_depth(depth))
     stick_mm = shear_max / TANGENTIAL_PX_PER_MM

@@ -138,9 +138,13 @@ class GelSightRenderer:
             xi = np.clip(markers[:, 0].astype(np.int32), 1, self.width - 2)
             yi = np.clip(markers[:, 1].astype(np.int32), 1, self.height - 2)
             level = smooth[yi, xi] / max(frame.depth_px, 1e-3)
-            stick_from = 0.9 * frame.slip_ratio
-            weight = np.clip((level - stick_from) / (1.0 - stick_from + 1e-3), 0.0, 1.0)
-            weight = np.where(level > 0.02, np.maximum(weight, 0.25 * np.sqrt(np.clip(level, 0, 1))), 0.0)
+            # Stuck contact moves as a whole; where it slips, the traction (hence the gel's
+            # shear) follows the local pressure, so the rim relaxes first (partial slip).
+            stuck = np.clip(4.0 * level, 0.0, 1.0)
+            slipping = np.sqrt(np.clip(level, 0.0, 1.0))
+            weight = np.where(
+                level > 0.02, (1.0 - frame.slip_ratio) * stuck + frame.slip_ratio * slipping, 0.0
+            )
             shear = np.array(frame.shear, np.float32) * self.scale
             # Central differences at the markers only: the smooth field's gradient elsewhere is unused.
             sgx = 0.5 * (smooth[yi, xi + 1] - smooth[yi, xi - 1])
