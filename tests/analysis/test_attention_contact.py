@@ -6,9 +6,25 @@ Measured (8 simulated apple/tomato grasps, 40 full-batch Adam steps at lr 3e-3 o
 (episode, candidate threshold) pair labelled from the true safe interval, qkv init x15):
 mean mass 0.0673 vs mean area share 0.0669 (ratio 1.005). Untrained, x1 init trained for 20
 epochs with `vtlog train`, and x5 init all gave ratio 1.000: a tiny model trained this briefly
-keeps near-uniform attention and learns through the value path. The assertion (mass at least
-1.2 x area share) therefore fails today and is marked xfail(strict): it turns into a failure
-the day a training recipe makes the model attend to contact, so this file must then be updated.
+keeps near-uniform attention and learns through the value path.
+
+Re-measured with the last block's raw CLS spatial attention beside the rollout (ratio of mass
+to area share, raw last block / rollout): lr 3e-3 x15 40 steps 1.015 / 1.014; lr 1e-2 x1
+120 steps 1.000 / 1.000; 32 grasps, batch 8, lr 1e-2, 120 steps 1.002 / 1.001; plus a linear
+probe regressing the true safe interval from the fused embedding (x15, 60-100 steps, lr 3e-3
+or 1e-2) at most 1.027 / 1.011; all encoder weights x10 or patch embedding x10: 0.94-1.05 /
+0.98-1.02. The raw attention is as uniform as the rollout, so the rollout's residual mixing
+does not hide a signal. Where it is lost: at init the tactile CLS output barely depends on
+the episode (std across 8 grasps 0.007 per dim, norm 5.6), because a contact patch's token
+differs from a background patch's by less than background tokens differ among themselves
+(layer-normed tokens: contact-background mean distance 0.51, background spread 1.15: marker
+phase per patch, vignette, colour cast); the loss settles on the threshold prior within 40
+steps and the attention logits get almost no gradient. No recipe within this test's runtime
+budget (< 90 s on 2 cores: ~1 s per full-batch step on 8 grasps) was found; candidates are
+in the report of this change (reference-frame differencing of GelSight inputs, longer training
+on many sessions). The assertion (mass at least 1.2 x area share) therefore fails today and
+is marked xfail(strict): it turns into a failure the day a training recipe makes the model
+attend to contact, so this file must then be updated.
 """
 
 from __future__ import annotations
