@@ -20,9 +20,9 @@ differs from a background patch's by less than background tokens differ among th
 (layer-normed tokens: contact-background mean distance 0.51, background spread 1.15: marker
 phase per patch, vignette, colour cast); the loss settles on the threshold prior within 40
 steps and the attention logits get almost no gradient. No recipe within this test's runtime
-budget (< 90 s on 2 cores: ~1 s per full-batch step on 8 grasps) was found; candidates are
-in the report of this change (reference-frame differencing of GelSight inputs, longer training
-on many sessions). The assertion (mass at least 1.2 x area share) therefore fails today and
+budget (< 90 s on 2 cores: ~1 s per full-batch step on 8 grasps) was found; subtracting each
+sequence's first (no-contact) frame from its frames, x15, 40 steps: 1.003 / 1.001 too. The
+assertion (mass at least 1.2 x area share) therefore fails today and
 is marked xfail(strict): it turns into a failure the day a training recipe makes the model
 attend to contact, so this file must then be updated.
 """
