@@ -46,8 +46,11 @@ def test_report_figures_come_from_this_run_and_beat_chance(demo_dir: Path) -> No
     accuracy = figures["replay_outcome_accuracy"]
     assert accuracy is not None and accuracy > CHANCE, accuracy
     assert f"{100 * accuracy:.1f}%" in report
+    scored = figures["truth_scored_episodes"]
+    assert scored > 0
     for rule in ("paper", "interval", "best_fixed", "best_fixed_per_class"):
-        assert 0.0 <= figures["success"][rule]["success"] <= 1.0
+        counts = figures["success"][rule]
+        assert counts["safe"] + counts["slip"] + counts["damage"] + counts["none"] == scored, rule
     assert (
         "paper rule" in report and "vtlog interval rule" in report and "best single fixed threshold" in report
     )

@@ -3,11 +3,16 @@
 - `paper`: the average of the candidates predicted safe (argmax = safe), as the paper's robot
   does. Where the safe candidates are not contiguous, that average can land on a threshold
   predicted to slip or damage.
-- `interval` (vtlog's): the longest contiguous run of candidates predicted safe, its centre
-  weighted by the safe probability; no decision when no candidate is safe or the run's mean
-  safe probability is below `margin` (the robot should explore again rather than grasp
-  blind). The chosen value is re-scored by the caller and replaced by the run's most
-  confident candidate if it would be predicted unsafe, so it never picks an unsafe threshold.
+- `interval` (vtlog's): the contiguous run of candidates predicted safe, its centre weighted
+  by the safe probability; no decision when no candidate is safe or the run's mean safe
+  probability is below `margin` (the robot should explore again rather than grasp blind).
+  The candidates are labelled jointly, not one by one: physically the outcome goes slip ->
+  safe -> damage as the force threshold rises, so the rule takes the most probable labelling
+  of that shape (slip below a, safe from a to b, damage above b). Independent per-candidate
+  errors then cannot split the safe region or add stray safe candidates far from it, which
+  is what pulls the paper's average onto unsafe thresholds. The chosen value is re-scored
+  by the caller and replaced by the run's most confident candidate if it would be predicted
+  unsafe, so it never picks an unsafe threshold.
 """
 
 from __future__ import annotations
@@ -85,18 +90,34 @@ def safe_runs(safe: np.ndarray) -> list[tuple[int, int]]:
     return runs
 
 
+def monotone_labelling(probabilities: np.ndarray) -> tuple[int, int]:
+    """The most probable labelling of the form slip [0, a), safe [a, b), damage [b, K):
+    returns (a, b); the safe run is empty when a == b."""
+    log_p = np.log(np.clip(probabilities, 1e-12, 1.0))
+    prefix = np.vstack([np.zeros(3), np.cumsum(log_p, axis=0)])
+    count = len(probabilities)
+    best, best_ab = -np.inf, (0, 0)
+    for a in range(count + 1):
+        slip = prefix[a, 0]
+        # safe [a, b) + damage [b, K) for every b >= a at once
+        b = np.arange(a, count + 1)
+        totals = slip + (prefix[b, SAFE] - prefix[a, SAFE]) + (prefix[count, 2] - prefix[b, 2])
+        index = int(np.argmax(totals))
+        if totals[index] > best:
+            best, best_ab = float(totals[index]), (a, int(b[index]))
+    return best_ab
+
+
 def interval_rule(
     thresholds: np.ndarray, probabilities: np.ndarray, margin: float = DEFAULT_MARGIN
 ) -> Decision:
-    """The safe-probability-weighted centre of the longest contiguous run of safe candidates."""
-    safe = safe_mask(probabilities)
-    runs = safe_runs(safe)
-    if not runs:
+    """The safe-probability-weighted centre of the run of candidates labelled safe under the
+    slip -> safe -> damage ordering (see the module docstring)."""
+    first, stop = monotone_labelling(probabilities)
+    if stop <= first:
         return Decision(None, "interval", "no candidate predicted safe")
-    p_safe = probabilities[:, SAFE]
-    # Longest run first; among equals the more confident one.
-    first, last = max(runs, key=lambda run: (run[1] - run[0], float(p_safe[run[0] : run[1] + 1].mean())))
-    weights = p_safe[first : last + 1]
+    last = stop - 1
+    weights = probabilities[first:stop, SAFE]
     confidence = float(weights.mean())
     if confidence < margin:
         return Decision(
@@ -104,7 +125,7 @@ def interval_rule(
             "interval",
             f"safe run {thresholds[first]:g}..{thresholds[last]:g} has p(safe) {confidence:.2f} < margin {margin:g}",
         )
-    centre = float(np.sum(thresholds[first : last + 1] * weights) / np.sum(weights))
+    centre = float(np.sum(thresholds[first:stop] * weights) / np.sum(weights))
     centre = min(
         max(centre, float(thresholds[first])), float(thresholds[last])
     )  # rounding must not leave the run
@@ -116,16 +137,14 @@ def interval_rule(
 
 
 def most_confident_safe(thresholds: np.ndarray, probabilities: np.ndarray, decision: Decision) -> Decision:
-    """The fallback when a rule's value re-scores as unsafe: the safest candidate of its run."""
+    """The fallback when a rule's value re-scores as unsafe: the candidate of its run that is
+    itself predicted safe with the highest p(safe); no decision when the run has none."""
+    first, stop = monotone_labelling(probabilities)
     safe = safe_mask(probabilities)
-    runs = [
-        run
-        for run in safe_runs(safe)
-        if decision.threshold is not None and thresholds[run[0]] <= decision.threshold <= thresholds[run[1]]
-    ]
-    first, last = runs[0] if runs else (0, len(thresholds) - 1)
-    window = np.where(safe[first : last + 1], probabilities[first : last + 1, SAFE], -1.0)
-    best = first + int(np.argmax(window))
+    inside = [i for i in range(first, stop) if safe[i]]
+    if not inside:
+        return Decision(None, decision.rule, decision.reason + "; no candidate of the run re-scores safe")
+    best = max(inside, key=lambda i: float(probabilities[i, SAFE]))
     return Decision(
         float(thresholds[best]),
         decision.rule,

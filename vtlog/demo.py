@@ -41,9 +41,9 @@ class DemoPlan:
     @classmethod
     def for_mode(cls, quick: bool) -> DemoPlan:
         if quick:
-            return cls(fruit_episodes=36, bag_grasps=2, preset="tiny", epochs=8, lr=2e-3, noise_episodes=2,
+            return cls(fruit_episodes=36, bag_grasps=2, preset="tiny", epochs=12, lr=3e-3, noise_episodes=2,
                        noise_repeats=3, attention_episodes=1)  # fmt: skip
-        return cls(fruit_episodes=72, bag_grasps=3, preset="small", epochs=12, lr=1e-3, noise_episodes=6,
+        return cls(fruit_episodes=72, bag_grasps=3, preset="small", epochs=15, lr=1e-3, noise_episodes=6,
                    noise_repeats=10, attention_episodes=2)  # fmt: skip
 
 
@@ -81,6 +81,7 @@ def run_demo(
     from vtlog.analysis.noise import run_noise_analysis
     from vtlog.conversion import convert_sources
     from vtlog.decision import parse_thresholds
+    from vtlog.evaluate import evaluate_checkpoint
     from vtlog.replay import replay_episodes
     from vtlog.replay_report import write_report
     from vtlog.sim import synthesize
@@ -122,12 +123,15 @@ def run_demo(
     run_dir = out_dir / "training"
     trained = train(
         TrainConfig(task="grasp", family="vivit", data_dir=fruit_episodes, run_dir=run_dir, preset=plan.preset,
-                    split=f"holdout:{UNSEEN}", epochs=plan.epochs, lr=plan.lr, batch_size=8, seed=seed, cache_dir=out_dir / ".frame-cache",
+                    split=f"holdout:{UNSEEN}", epochs=plan.epochs, lr=plan.lr, batch_size=4, seed=seed, cache_dir=out_dir / ".frame-cache",
                     progress=progress, register=False),
         echo=lambda line: echo(f"    {line}"),
     )  # fmt: skip
     split = trained.splits[0]
-    checkpoint = split.best
+    # The last checkpoint: with a handful of validation grasps "best" is chosen by noise, and
+    # the held-out class never took part in choosing it either way.
+    checkpoint = split.last
+    held_out_score = evaluate_checkpoint(checkpoint, fruit_episodes, cache_dir=out_dir / ".frame-cache")
     result.plots += sorted(run_dir.glob("*.png"))
     done()
 
@@ -171,18 +175,22 @@ def run_demo(
         echo(f"[demo] skipped the Rerun recording: {err}")
     done()
 
-    result.figures = _figures(trained, summary, replay, noise, time.perf_counter() - started)
+    result.figures = _figures(
+        trained, held_out_score.accuracy, summary, replay, noise, time.perf_counter() - started
+    )
     result.report.write_text(_report_markdown(result, plan, quick))
     (out_dir / "figures.json").write_text(json.dumps(result.figures, indent=2, default=str))
     return result
 
 
-def _figures(trained: Any, summary: Any, replay: Any, noise: Any, wall_s: float) -> dict[str, Any]:
+def _figures(
+    trained: Any, held_out_accuracy: float, summary: Any, replay: Any, noise: Any, wall_s: float
+) -> dict[str, Any]:
     split = trained.splits[0]
     overall = summary.overall
     figures: dict[str, Any] = {
         "held_out_class": UNSEEN,
-        "test_outcome_accuracy": split.test.accuracy if split.test else None,
+        "test_outcome_accuracy": held_out_accuracy,
         "best_validation_accuracy": split.best_val_accuracy,
         "epochs": len(split.history),
         "epoch_seconds": [round(m.seconds, 2) for m in split.history],
@@ -190,6 +198,7 @@ def _figures(trained: Any, summary: Any, replay: Any, noise: Any, wall_s: float)
         "replayed_episodes": len(replay.episodes),
         "median_decision_latency_ms": overall.get("median_latency_ms"),
         "success": overall.get("success"),
+        "truth_scored_episodes": overall.get("truth_scored_episodes", 0),
         "per_class": summary.per_class,
         "noise": {
             modality: {
@@ -225,7 +234,7 @@ def _report_markdown(result: DemoResult, plan: DemoPlan, quick: bool) -> str:
         "",
         "| what | accuracy | chance |",
         "|---|---|---|",
-        f"| predicted outcome at the recorded threshold, held-out {UNSEEN} (test split) | {_pct(f['test_outcome_accuracy'])} | 33.3% |",
+        f"| predicted outcome at the recorded threshold, held-out {UNSEEN} (never trained on; last checkpoint) | {_pct(f['test_outcome_accuracy'])} | 33.3% |",
         f"| best validation accuracy (seen fruits) | {_pct(f['best_validation_accuracy'])} | 33.3% |",
         f"| replayed episodes ({f['replayed_episodes']}: {UNSEEN} + bag grasps), outcome at the recorded threshold | {_pct(f['replay_outcome_accuracy'])} | 33.3% |",
         "",
@@ -237,17 +246,18 @@ def _report_markdown(result: DemoResult, plan: DemoPlan, quick: bool) -> str:
         lines += [
             "## Replayed decisions scored against the simulator's truth",
             "",
-            "A decision succeeds when the chosen threshold lies in the object's true safe interval.",
+            "A grasp succeeds when the chosen threshold lies in the object's true safe interval; slip and damage "
+            "are failures; no decision means the robot explores again. Grasp success = safe grasps / grasps made.",
             "",
-            "| way of choosing the force threshold | success | slip | damage | no decision |",
-            "|---|---|---|---|---|",
+            "| way of choosing the force threshold | grasp success | safe | slip | damage | no decision |",
+            "|---|---|---|---|---|---|",
         ]
         for name, key in (("paper rule (mean of safe candidates)", "paper"), ("vtlog interval rule", "interval"),
                           (f"best single fixed threshold ({success['best_fixed']['threshold']:g} px, hindsight)", "best_fixed"),
                           ("best fixed threshold per class (hindsight)", "best_fixed_per_class")):  # fmt: skip
             row = success[key]
             lines.append(
-                f"| {name} | {_pct(row['success'])} | {row['slip']} | {row['damage']} | {row['none']} |"
+                f"| {name} | {_pct(row['grasp_success'])} | {row['safe']} | {row['slip']} | {row['damage']} | {row['none']} |"
             )
         lines.append("")
     lines += [

@@ -98,7 +98,14 @@ class RuleScore:
 
     @property
     def success(self) -> float:
+        """Safe grasps over all episodes (declining counts as not succeeding)."""
         return self.outcomes["safe"] / self.episodes if self.episodes else float("nan")
+
+    @property
+    def grasp_success(self) -> float:
+        """Safe grasps over the grasps made (declining means exploring again, not failing)."""
+        made = self.episodes - self.outcomes["none"]
+        return self.outcomes["safe"] / made if made else float("nan")
 
 
 def best_fixed_threshold(intervals: list[SafeInterval], candidates: list[float]) -> tuple[float, RuleScore]:
@@ -168,15 +175,28 @@ def summarize(result: ReplayResult, truth: dict[str, SafeInterval]) -> ReplaySum
                 score = RuleScore(rule)
                 for r in scored:
                     score.add(truth[r.episode].outcome(r.decisions[rule]))
-                success[rule] = {"success": score.success, **score.outcomes}
+                success[rule] = {
+                    "success": score.success,
+                    "grasp_success": score.grasp_success,
+                    **score.outcomes,
+                }
             threshold, fixed = best_fixed_threshold([truth[r.episode] for r in scored], result.thresholds)
-            success["best_fixed"] = {"threshold": threshold, "success": fixed.success, **fixed.outcomes}
+            success["best_fixed"] = {
+                "threshold": threshold,
+                "success": fixed.success,
+                "grasp_success": fixed.grasp_success,
+                **fixed.outcomes,
+            }
             per = RuleScore("best fixed per class")
             for r in scored:
                 key = r.object_class or "unknown"
                 fixed_threshold = float(per_class_fixed[key].name.rsplit(": ", 1)[1])
                 per.add(truth[r.episode].outcome(fixed_threshold))
-            success["best_fixed_per_class"] = {"success": per.success, **per.outcomes}
+            success["best_fixed_per_class"] = {
+                "success": per.success,
+                "grasp_success": per.grasp_success,
+                **per.outcomes,
+            }
             row["truth_scored_episodes"] = len(scored)
             row["success"] = success
         per_class[name] = row
@@ -228,19 +248,24 @@ def markdown_report(result: ReplayResult, summary: ReplaySummary) -> str:
             "",
             "## Grasp success against the simulator's truth",
             "",
-            "Success = the chosen threshold lies in the instance's true safe interval. "
-            "'none' = the rule declined to grasp (explore again). Best fixed thresholds are chosen with hindsight on these same episodes.",
+            "A grasp succeeds when the chosen threshold lies in the instance's true safe interval; slip and damage are "
+            "failures; 'none' = the rule declined (the robot explores again). Grasp success = safe / grasps made. "
+            "Best fixed thresholds are chosen with hindsight on these same episodes.",
             "",
-            "| class | paper rule | interval rule | interval: none | best fixed (all classes) | best fixed per class |",
-            "|---|---|---|---|---|---|",
+            "| class | paper rule: grasp success (failures) | interval rule: grasp success (failures, none) "
+            "| best fixed, all classes | best fixed per class |",
+            "|---|---|---|---|---|",
         ]
         for name, row in [*summary.per_class.items(), ("**all**", summary.overall)]:
             if "success" not in row:
                 continue
             s = row["success"]
+            p, i, b, c = s["paper"], s["interval"], s["best_fixed"], s["best_fixed_per_class"]
             lines.append(
-                f"| {name} | {_fmt(s['paper']['success'], True)} | {_fmt(s['interval']['success'], True)} | {s['interval']['none']} "
-                f"| {_fmt(s['best_fixed']['success'], True)} (at {s['best_fixed']['threshold']:g}) | {_fmt(s['best_fixed_per_class']['success'], True)} |"
+                f"| {name} | {_fmt(p['grasp_success'], True)} ({p['slip'] + p['damage']}) "
+                f"| {_fmt(i['grasp_success'], True)} ({i['slip'] + i['damage']}, {i['none']}) "
+                f"| {_fmt(b['grasp_success'], True)} at {b['threshold']:g} ({b['slip'] + b['damage']}) "
+                f"| {_fmt(c['grasp_success'], True)} ({c['slip'] + c['damage']}) |"
             )
     if "robot_agreement" in summary.overall:
         lines += ["", f"Agreement with the robot's own recorded decision (within {AGREEMENT_TOLERANCE_PX} px): "

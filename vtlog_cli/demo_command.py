@@ -45,8 +45,9 @@ def demo(out_dir: Path, quick: bool, seed: int, jobs: int, force: bool, no_progr
     if f.get("success"):
         s = f["success"]
         click.echo(
-            f"  grasp success vs truth: paper rule {100 * s['paper']['success']:.1f}%, interval rule "
-            f"{100 * s['interval']['success']:.1f}%, best fixed threshold {100 * s['best_fixed']['success']:.1f}%"
+            f"  grasp success vs truth (safe / grasps made): paper rule {100 * s['paper']['grasp_success']:.1f}%, "
+            f"interval rule {100 * s['interval']['grasp_success']:.1f}% ({s['interval']['none']} declined), "
+            f"best fixed threshold {100 * s['best_fixed']['grasp_success']:.1f}%"
         )
     click.echo(f"episodes: {result.episodes_dir}")
     click.echo(f"plots:    {', '.join(str(p) for p in result.plots)}")

@@ -93,9 +93,9 @@ def replay(
     if "success" in overall:
         s = overall["success"]
         click.echo(
-            f"  grasp success vs truth: paper rule {100 * s['paper']['success']:.1f}%, interval rule "
-            f"{100 * s['interval']['success']:.1f}%, best fixed threshold {s['best_fixed']['threshold']:g}: "
-            f"{100 * s['best_fixed']['success']:.1f}%"
+            f"  grasp success vs truth (safe / grasps made): paper rule {100 * s['paper']['grasp_success']:.1f}%, "
+            f"interval rule {100 * s['interval']['grasp_success']:.1f}% ({s['interval']['none']} declined), "
+            f"best fixed threshold {s['best_fixed']['threshold']:g}: {100 * s['best_fixed']['grasp_success']:.1f}%"
         )
     click.echo(
         f"  median decision latency {overall['median_latency_ms']:.1f} ms"

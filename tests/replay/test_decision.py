@@ -8,6 +8,7 @@ import pytest
 from vtlog.decision import (
     decide,
     interval_rule,
+    monotone_labelling,
     most_confident_safe,
     paper_rule,
     parse_thresholds,
@@ -48,7 +49,10 @@ def test_paper_rule_can_land_on_an_unsafe_threshold_and_interval_does_not() -> N
     paper = paper_rule(CANDIDATES, probabilities)
     assert paper.threshold is not None and not safe_mask(probabilities)[int(paper.threshold) - 4]
     interval = interval_rule(CANDIDATES, probabilities)
-    assert interval.threshold == pytest.approx(14.5)  # centre of the longer run 13..16
+    # slip < safe < damage as force rises: the safe candidates above the damage ones cannot be
+    # right, so the rule keeps the run 5..6 that fits the ordering.
+    assert interval.threshold == pytest.approx(5.5)
+    assert safe_mask(probabilities)[int(interval.threshold) - 4]
 
 
 def test_interval_rule_weights_by_safe_probability_and_respects_the_margin() -> None:
@@ -63,27 +67,40 @@ def test_interval_rule_weights_by_safe_probability_and_respects_the_margin() -> 
     assert "margin" in interval_rule(CANDIDATES, probabilities, margin=0.9).reason
 
 
-def test_interval_rule_never_picks_outside_a_safe_run() -> None:
+def test_interval_rule_stays_inside_the_monotone_safe_run() -> None:
     rng = np.random.default_rng(0)
-    for _ in range(500):
+    for _ in range(300):
         probabilities = rng.dirichlet(np.ones(3), size=13)
         decision = interval_rule(CANDIDATES, probabilities, margin=0.0)
-        safe = safe_mask(probabilities)
-        if not safe.any():
+        first, stop = monotone_labelling(probabilities)
+        if stop == first:
             assert decision.threshold is None
             continue
         assert decision.threshold is not None
-        # the chosen value lies between two neighbouring safe candidates of one run
-        inside = [(CANDIDATES[a] <= decision.threshold <= CANDIDATES[b]) for a, b in safe_runs(safe)]
-        assert any(inside)
+        assert CANDIDATES[first] <= decision.threshold <= CANDIDATES[stop - 1]
+
+
+def test_monotone_labelling_is_the_most_probable_ordered_labelling() -> None:
+    rng = np.random.default_rng(1)
+    for _ in range(50):
+        probabilities = rng.dirichlet(np.ones(3), size=7)
+        log_p = np.log(probabilities)
+
+        def score(a: int, b: int, log_p: np.ndarray = log_p) -> float:
+            return float(log_p[:a, 0].sum() + log_p[a:b, 1].sum() + log_p[b:, 2].sum())
+
+        brute = max(((a, b) for a in range(8) for b in range(a, 8)), key=lambda ab: score(*ab))
+        assert score(*monotone_labelling(probabilities)) == pytest.approx(score(*brute))
 
 
 def test_fallback_takes_the_most_confident_safe_candidate_of_the_run() -> None:
-    probabilities = table("soooosssssssss"[:13])
+    probabilities = table("sooooddddddddd"[:13])
     probabilities[2, 1] = 0.95
     decision = interval_rule(CANDIDATES, probabilities)
     fallback = most_confident_safe(CANDIDATES, probabilities, decision)
     assert fallback.threshold == 6.0 and "re-scored" in fallback.reason
+    unsafe = table("s" * 13)
+    assert most_confident_safe(CANDIDATES, unsafe, decision).threshold is None
 
 
 def test_safe_runs_and_unknown_rule() -> None:
