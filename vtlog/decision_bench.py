@@ -2,9 +2,11 @@
 
 Reference way (as the paper's code does it): for each of the 13 candidate thresholds 4..16
 the whole network runs again, with the reference's explicit softmax attention, in fp32.
-vtlog's way: the four sequence embeddings are computed once per episode (fused SDPA
-attention) and all 13 candidates are scored in one batched call of the small head; in
-fp32 and under bf16 autocast.
+vtlog's way (`vtlog.models.inference.InferenceModel`, as `vtlog replay` runs it): the four
+sequence embeddings are computed once per episode (fused attention, no reshape copies) and
+all 13 candidates are scored in one batched call of the small head; with fp32 encoders, and
+with bf16 encoder weights and activations (fusion and head in fp32). For comparison, the
+model's own `embed` under bf16 autocast is timed too. Decisions use `vtlog.decision.paper_rule`.
 
 Random weights give near-constant predictions (every candidate 'safe', or none), which
 would make decision agreement meaningless; so episodes get varied brightness and
@@ -22,18 +24,19 @@ import os
 import statistics
 import time
 from collections.abc import Callable, Iterator, Sequence
-from contextlib import AbstractContextManager
 from dataclasses import dataclass
 from functools import partial
 
+import numpy as np
 import torch
 from torch import Tensor
 
+from vtlog.decision import paper_rule
 from vtlog.models import GraspOutcomeModel, build_grasp_model
+from vtlog.models.inference import InferenceModel
 from vtlog.models.presets import GRASP_CLASS_NAMES, Family
 
 CANDIDATE_THRESHOLDS: tuple[float, ...] = tuple(float(t) for t in range(4, 17))
-SAFE_CLASS = GRASP_CLASS_NAMES.index("safe")
 # 32 MiB is glibc's largest mmap threshold; a huge trim threshold keeps freed memory mapped.
 ALLOCATOR_ENV: dict[str, str] = {
     "MALLOC_MMAP_THRESHOLD_": "33554432",
@@ -48,10 +51,10 @@ def allocator_controlled() -> bool:
     return all(os.environ.get(k) == v for k, v in ALLOCATOR_ENV.items())
 
 
-def decide_threshold(logits: Tensor, thresholds: Sequence[float]) -> float | None:
-    """The paper's rule: the average of the candidates predicted safe; None when none is."""
-    safe = [t for t, cls in zip(thresholds, logits.argmax(-1).tolist(), strict=True) if cls == SAFE_CLASS]
-    return sum(safe) / len(safe) if safe else None
+def decide(logits: Tensor, thresholds: Sequence[float]) -> float | None:
+    """The library's paper rule on one episode's logits (K, 3): the threshold, or None."""
+    probabilities = torch.softmax(logits.float(), dim=-1).cpu().numpy()
+    return paper_rule(np.asarray(thresholds, dtype=np.float64), probabilities).threshold
 
 
 def make_episodes(model: GraspOutcomeModel, count: int, seed: int, device: str) -> list[Episode]:
@@ -99,10 +102,17 @@ def recompute_scores(model: GraspOutcomeModel, episode: Episode, thresholds: Ten
     return torch.stack([model(*inputs, t.reshape(1))[0] for t in thresholds])
 
 
-def vtlog_scores(model: GraspOutcomeModel, episode: Episode, thresholds: Tensor) -> Tensor:
+def vtlog_scores(fast: InferenceModel, episode: Episode, thresholds: Tensor) -> Tensor:
     """vtlog's way: embed once, all candidates in one head call -> logits (K, 3)."""
-    fused = model.embed(*_inputs(model, episode))
-    return model.score_thresholds(fused, thresholds)[0]
+    fused = fast.embed(*_inputs(fast.model, episode))
+    return fast.score_thresholds(fused, thresholds)[0]
+
+
+def autocast_scores(model: GraspOutcomeModel, episode: Episode, thresholds: Tensor) -> Tensor:
+    """The model's own embed under bf16 autocast, all candidates in one head call -> logits (K, 3)."""
+    with torch.autocast(device_type=thresholds.device.type, dtype=torch.bfloat16):
+        fused = model.embed(*_inputs(model, episode))
+        return model.score_thresholds(fused, thresholds)[0]
 
 
 def calibrate_head(model: GraspOutcomeModel, fused: Tensor, thresholds: Tensor) -> dict[str, float]:
@@ -137,6 +147,7 @@ class DecisionBenchResult:
     recompute_sdpa_s: float
     vtlog_fp32_s: float
     vtlog_bf16_s: float
+    autocast_bf16_s: float
     max_diff_fp32: float
     max_diff_bf16: float
     agree_fp32: int
@@ -188,55 +199,57 @@ def run_decision_bench(
     size = model.spec.size
     thresholds = torch.tensor(CANDIDATE_THRESHOLDS, device=device)
 
-    def bf16() -> AbstractContextManager[None]:
-        return torch.autocast(device_type=device, dtype=torch.bfloat16)
+    # Built before calibration: the head is shared with the model, so they see its calibrated bias.
+    fast32 = InferenceModel(model, "fp32")
+    fast16 = InferenceModel(model, "bf16")
 
     timed = make_episodes(model, episodes, seed, device)
     extra = make_episodes(model, max(agreement_episodes - episodes, 0), seed + 1, device)
     with torch.inference_mode():
         say(f"embedding {len(timed) + len(extra)} episodes for calibration and bf16 agreement")
-        fused32 = torch.cat([model.embed(*_inputs(model, e)) for e in [*timed, *extra]])
-        with bf16():
-            fused16 = torch.cat([model.embed(*_inputs(model, e)) for e in [*timed, *extra]])
+        fused32 = torch.cat([fast32.embed(*_inputs(model, e)) for e in [*timed, *extra]])
+        fused16 = torch.cat([fast16.embed(*_inputs(model, e)) for e in [*timed, *extra]])
     class_mix = calibrate_head(model, fused32, thresholds)
 
     ref_times: list[float] = []
     recompute_times: list[float] = []
     fp32_times: list[float] = []
     bf16_times: list[float] = []
+    autocast_times: list[float] = []
     max_diff_fp32 = max_diff_bf16 = 0.0
     agree_fp32 = agree_bf16_timed = 0
     with torch.inference_mode():
         # Warm-up: first calls allocate buffers and pick kernels.
         reference_scores(model, timed[0], thresholds)
-        vtlog_scores(model, timed[0], thresholds)
-        with bf16():
-            vtlog_scores(model, timed[0], thresholds)
+        for fast in (fast32, fast16):
+            vtlog_scores(fast, timed[0], thresholds)
+        autocast_scores(model, timed[0], thresholds)
         for i, episode in enumerate(timed):
             say(
-                f"episode {i + 1}/{len(timed)}: {repeats} x (reference, recompute-SDPA, vtlog fp32, vtlog bf16)"
+                f"episode {i + 1}/{len(timed)}: "
+                f"{repeats} x (reference, recompute-SDPA, vtlog fp32, vtlog bf16, bf16 autocast)"
             )
             for _ in range(repeats):
                 t_ref, ref = _timed(partial(reference_scores, model, episode, thresholds), device)
                 t_rec, _ = _timed(partial(recompute_scores, model, episode, thresholds), device)
                 recompute_times.append(t_rec)
-                t32, out32 = _timed(partial(vtlog_scores, model, episode, thresholds), device)
-                with bf16():
-                    t16, out16 = _timed(partial(vtlog_scores, model, episode, thresholds), device)
+                t32, out32 = _timed(partial(vtlog_scores, fast32, episode, thresholds), device)
+                t16, out16 = _timed(partial(vtlog_scores, fast16, episode, thresholds), device)
+                t_ac, _ = _timed(partial(autocast_scores, model, episode, thresholds), device)
                 ref_times.append(t_ref)
                 fp32_times.append(t32)
                 bf16_times.append(t16)
+                autocast_times.append(t_ac)
             max_diff_fp32 = max(max_diff_fp32, float((ref - out32).abs().max()))
             max_diff_bf16 = max(max_diff_bf16, float((ref - out16.float()).abs().max()))
-            ref_decision = decide_threshold(ref, CANDIDATE_THRESHOLDS)
-            agree_fp32 += _same(ref_decision, decide_threshold(out32, CANDIDATE_THRESHOLDS))
-            agree_bf16_timed += _same(ref_decision, decide_threshold(out16, CANDIDATE_THRESHOLDS))
+            ref_decision = decide(ref, CANDIDATE_THRESHOLDS)
+            agree_fp32 += _same(ref_decision, decide(out32, CANDIDATE_THRESHOLDS))
+            agree_bf16_timed += _same(ref_decision, decide(out16, CANDIDATE_THRESHOLDS))
         # bf16 vs fp32 over more episodes: vtlog's fp32 way is checked equal to the reference above.
-        logits32 = model.score_thresholds(fused32, thresholds)
-        with bf16():
-            logits16 = model.score_thresholds(fused16, thresholds).float()
-    decisions32 = [decide_threshold(x, CANDIDATE_THRESHOLDS) for x in logits32]
-    decisions16 = [decide_threshold(x, CANDIDATE_THRESHOLDS) for x in logits16]
+        logits32 = fast32.score_thresholds(fused32, thresholds)
+        logits16 = fast16.score_thresholds(fused16, thresholds)
+    decisions32 = [decide(x, CANDIDATE_THRESHOLDS) for x in logits32]
+    decisions16 = [decide(x, CANDIDATE_THRESHOLDS) for x in logits16]
     return DecisionBenchResult(
         family=family,
         preset=preset,
@@ -253,6 +266,7 @@ def run_decision_bench(
         recompute_sdpa_s=statistics.median(recompute_times),
         vtlog_fp32_s=statistics.median(fp32_times),
         vtlog_bf16_s=statistics.median(bf16_times),
+        autocast_bf16_s=statistics.median(autocast_times),
         max_diff_fp32=max_diff_fp32,
         max_diff_bf16=max_diff_bf16,
         agree_fp32=agree_fp32,
@@ -289,11 +303,16 @@ def format_report(result: DecisionBenchResult, command: str) -> Iterator[str]:
             r.reference_s / r.recompute_sdpa_s,
         ),
         ("vtlog: embed once + 1 batched head call, fp32", r.vtlog_fp32_s, r.speedup_fp32),
-        ("vtlog: embed once + 1 batched head call, bf16 autocast", r.vtlog_bf16_s, r.speedup_bf16),
+        ("vtlog: embed once + 1 batched head call, bf16 encoders", r.vtlog_bf16_s, r.speedup_bf16),
+        (
+            "(for comparison) model.embed under bf16 autocast + head",
+            r.autocast_bf16_s,
+            r.reference_s / r.autocast_bf16_s,
+        ),
     ]
-    yield f"{'way':<58}{'s / decision':>14}{'speed-up':>11}"
+    yield f"{'way':<60}{'s / decision':>14}{'speed-up':>11}"
     for name, seconds, ratio in rows:
-        yield f"{name:<58}{seconds:>14.4f}{ratio:>10.1f}x"
+        yield f"{name:<60}{seconds:>14.4f}{ratio:>10.1f}x"
     yield ""
     yield f"largest |logit difference| vs reference: fp32 {r.max_diff_fp32:.2e}, bf16 {r.max_diff_bf16:.2e}"
     yield (
@@ -309,5 +328,6 @@ def format_report(result: DecisionBenchResult, command: str) -> Iterator[str]:
     )
     yield (
         "reference = the paper code's pattern: whole network per candidate with explicit softmax attention; "
-        "row 2 isolates the attention kernel; vtlog's head and fusion run in fp32 under bf16 autocast"
+        "row 2 isolates the attention kernel; vtlog's bf16 way keeps fusion and head in fp32 "
+        "(vtlog.models.inference.InferenceModel)"
     )

@@ -36,6 +36,7 @@ from vtlog.errors import CheckpointError, EpisodeFileError, VtlogError
 from vtlog.frames import load_grasp_sequences, to_model_array
 from vtlog.models import FAMILIES, GraspOutcomeModel, load_checkpoint
 from vtlog.models.checkpoint import CheckpointConfig
+from vtlog.models.inference import inference_model
 from vtlog.runtime import tune_allocator
 
 DEFAULT_THRESHOLDS = "4:16:1"
@@ -172,15 +173,14 @@ def sweep(
     """Embed once, score every candidate in one head call: (K, 3) probabilities, fused, ms."""
     device_type = "cuda" if next(model.parameters()).is_cuda else "cpu"
     candidates = torch.tensor(thresholds, dtype=torch.float32, device=next(model.parameters()).device)
+    # bf16: bf16 encoder weights and activations, fp32 fusion and head (vtlog.models.inference).
+    fast = inference_model(model, "bf16" if precision == "bf16" else "fp32")
     start = time.perf_counter()
-    with (
-        torch.inference_mode(),
-        torch.autocast(device_type, dtype=torch.bfloat16, enabled=precision == "bf16"),
-    ):
-        fused = model.embed(
+    with torch.inference_mode():
+        fused = fast.embed(
             inputs["pinch_visual"], inputs["pinch_tactile"], inputs["slide_visual"], inputs["slide_tactile"]
         )
-        logits = model.score_thresholds(fused, candidates)
+        logits = fast.score_thresholds(fused, candidates)
     probabilities = torch.softmax(logits.float()[0], dim=-1).cpu().numpy()
     if device_type == "cuda":
         torch.cuda.synchronize()

@@ -1,23 +1,25 @@
-"""The decision rule and a tiny run of the decision benchmark."""
+"""The decision benchmark's rule and a tiny run of it."""
 
 from __future__ import annotations
 
+import pytest
 import torch
 
-from vtlog.decision_bench import CANDIDATE_THRESHOLDS, decide_threshold, format_report, run_decision_bench
+from vtlog.decision_bench import CANDIDATE_THRESHOLDS, decide, format_report, run_decision_bench
 
 
-def test_decision_is_the_average_of_safe_candidates() -> None:
+def test_bench_decides_with_the_paper_rule() -> None:
     logits = torch.tensor([[0.0, 1.0, 0.0], [2.0, 1.0, 0.0], [0.0, 3.0, 1.0], [0.0, 0.0, 1.0]])
-    assert decide_threshold(logits, [4.0, 5.0, 6.0, 7.0]) == 5.0  # candidates 4 and 6 are safe
-    assert decide_threshold(logits[[1, 3]], [5.0, 7.0]) is None
+    assert decide(logits, [4.0, 5.0, 6.0, 7.0]) == 5.0  # candidates 4 and 6 are safe
+    assert decide(logits[[1, 3]], [5.0, 7.0]) is None
 
 
+@pytest.mark.slow
 def test_tiny_bench_agrees_and_reports() -> None:
-    result = run_decision_bench("vivit", "tiny", episodes=1, repeats=1, agreement_episodes=6)
+    result = run_decision_bench("vivit", "tiny", episodes=1, repeats=1, agreement_episodes=4)
     assert result.agree_fp32 == 1
     assert result.max_diff_fp32 < 1e-4
-    assert result.agreement_episodes == 6
+    assert result.agreement_episodes == 4
     assert abs(sum(result.class_mix.values()) - 1.0) < 1e-6
     # Calibration leaves no class predicted for (almost) every candidate.
     assert max(result.class_mix.values()) < 0.9

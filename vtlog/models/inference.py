@@ -1,0 +1,235 @@
+"""The fast inference path of a grasp-outcome model: embed once, score many thresholds.
+
+`InferenceModel(model, precision)` computes what `model.embed` / `model.score_thresholds`
+compute, faster, for inference only (no gradients, no attention maps):
+
+- `precision="bf16"` keeps bf16 copies of the encoder weights and runs the encoders on bf16
+  inputs (the AMX matmuls of library-facts.md §5), instead of autocast re-casting every
+  weight on every call; the fusion layer and the threshold head stay fp32.
+- ViViT runs a layout-aware forward: tokens are kept frame-major, (T, B, N, D), so both the
+  spatial (per frame) and the temporal (per patch location) attention read q, k and v as
+  strided 4-D views of one fused qkv projection, with no reshape copies; the two branches are
+  projected back by two accumulating matmuls instead of a concatenation.
+- Other families run their own modules (in bf16 copies where asked).
+
+The weights are captured when the InferenceModel is built: build it after loading or
+training, and again if the model's weights change.
+"""
+
+from __future__ import annotations
+
+import copy
+import weakref
+from typing import Literal
+
+import torch
+import torch.nn.functional as F  # noqa: N812
+from torch import Tensor, nn
+
+from vtlog.models.attention import PIXEL_SCALE, SequenceEncoder, check_frames
+from vtlog.models.errors import ModelInputError
+from vtlog.models.grasp_model import GraspOutcomeModel
+from vtlog.models.vivit import FactorisedBlock, ViViTEncoder
+
+Precision = Literal["fp32", "bf16"]
+PRECISIONS: tuple[Precision, ...] = ("fp32", "bf16")
+_DTYPES: dict[Precision, torch.dtype] = {"fp32": torch.float32, "bf16": torch.bfloat16}
+
+
+class _FastViViTBlock:
+    """One factorised ViViT block's weights, laid out for the frame-major forward."""
+
+    def __init__(self, block: FactorisedBlock, dtype: torch.dtype) -> None:
+        attn = block.attn
+        dim = attn.qkv_spatial.in_features
+
+        def cast(t: Tensor) -> Tensor:
+            return t.detach().to(dtype).contiguous()
+
+        self.heads = attn.heads_per_branch
+        self.attn_norm = (cast(block.attn_norm.weight), cast(block.attn_norm.bias), block.attn_norm.eps)
+        # One matmul for both branches: rows [0, 3D) are spatial q,k,v, rows [3D, 6D) temporal.
+        self.qkv = cast(torch.cat([attn.qkv_spatial.weight, attn.qkv_temporal.weight]))
+        self.proj_spatial = cast(attn.proj.weight[:, :dim])
+        self.proj_temporal_t = cast(attn.proj.weight[:, dim:]).t()
+        self.proj_bias = cast(attn.proj.bias)
+        self.mlp_norm = (cast(block.mlp_norm.weight), cast(block.mlp_norm.bias), block.mlp_norm.eps)
+        self.fc1 = (cast(block.mlp.fc1.weight), cast(block.mlp.fc1.bias))
+        self.fc2 = (cast(block.mlp.fc2.weight), cast(block.mlp.fc2.bias))
+        # For 8-frame temporal attention the explicit product beats the fused kernel in bf16 (not fp32).
+        self.temporal_explicit = dtype == torch.bfloat16
+
+    def __call__(self, x: Tensor) -> Tensor:
+        """Tokens (T, B, N, D) -> (T, B, N, D), contiguous in and out."""
+        t, b, n, d = x.shape
+        h = self.heads
+        e = d // h
+        w, bias, eps = self.attn_norm
+        qkv = F.linear(F.layer_norm(x, (d,), w, bias, eps), self.qkv).view(t, b, n, 2, 3, h, e)
+        # Spatial: batch (T*B), tokens N; temporal: batch (B*N), tokens T. Both are plain views.
+        s = qkv[:, :, :, 0].reshape(t * b, n, 3, h, e).permute(2, 0, 3, 1, 4)
+        tq = qkv[:, :, :, 1].reshape(t, b * n, 3, h, e).permute(2, 1, 3, 0, 4)
+        spatial = F.scaled_dot_product_attention(s[0], s[1], s[2])
+        if self.temporal_explicit:
+            scores = (tq[0] @ tq[1].transpose(-2, -1)) * (e**-0.5)
+            temporal = torch.softmax(scores, dim=-1) @ tq[2]
+        else:
+            temporal = F.scaled_dot_product_attention(tq[0], tq[1], tq[2])
+        # (T*B, h, N, e) -> (T*B*N, D) and (B*N, h, T, e) -> (T*B*N, D); copies only where the layout needs one.
+        spatial_tokens = spatial.transpose(1, 2).reshape(t * b * n, d)
+        temporal_tokens = temporal.permute(2, 0, 1, 3).reshape(t * b * n, d)
+        out = F.linear(spatial_tokens, self.proj_spatial, self.proj_bias)
+        out.addmm_(temporal_tokens, self.proj_temporal_t)
+        x = x + out.view(t, b, n, d)
+        w, bias, eps = self.mlp_norm
+        hidden = F.gelu(F.linear(F.layer_norm(x, (d,), w, bias, eps), *self.fc1))
+        return x.add_(F.linear(hidden, *self.fc2))
+
+
+class _FastViViT(nn.Module):
+    """A ViViT encoder's inference forward on frame-major tokens; same function as `ViViTEncoder`."""
+
+    def __init__(self, encoder: ViViTEncoder, dtype: torch.dtype) -> None:
+        super().__init__()
+        self.dtype = dtype
+        self.geometry = encoder.geometry
+        self.in_channels = encoder.in_channels
+        self.num_frames = encoder.num_frames
+        self.embed_dim = encoder.embed_dim
+        conv = encoder.patch_embed.proj
+        self.conv_weight = conv.weight.detach().to(dtype)
+        self.conv_bias = None if conv.bias is None else conv.bias.detach().to(dtype)
+        self.stride = conv.stride
+        # (1, 1, N, D) + (1, T, 1, D) -> frame-major (T, 1, N, D).
+        self.position = (encoder.pos_embed + encoder.time_embed).detach().to(dtype).transpose(0, 1)
+        self.blocks: list[_FastViViTBlock] = []
+        for block in encoder.blocks:
+            if not isinstance(block, FactorisedBlock):
+                raise ModelInputError(
+                    f"ViViT fast path expects factorised blocks, got {type(block).__name__}"
+                )
+            self.blocks.append(_FastViViTBlock(block, dtype))
+        self.norm = (
+            encoder.norm.weight.detach().to(dtype),
+            encoder.norm.bias.detach().to(dtype),
+            encoder.norm.eps,
+        )
+
+    def forward(self, frames: Tensor) -> Tensor:
+        """(B, T, C, H, W) raw 0..255 pixels -> mean-pooled embedding (B, D) in fp32."""
+        check_frames(frames, self.geometry, self.in_channels, self.num_frames)
+        b, t, c, hh, ww = frames.shape
+        d = self.embed_dim
+        # Frame-major images, so the patch tokens come out (T, B, N, D) without a reorder later.
+        images = torch.empty((t, b, c, hh, ww), dtype=self.dtype, device=frames.device)
+        images.copy_(frames.transpose(0, 1)).mul_(PIXEL_SCALE)
+        patches = F.conv2d(images.view(t * b, c, hh, ww), self.conv_weight, self.conv_bias, self.stride)
+        n = patches.shape[2] * patches.shape[3]
+        x = patches.flatten(2).transpose(1, 2).reshape(t, b, n, d).contiguous()
+        x.add_(self.position)
+        for block in self.blocks:
+            x = block(x)
+        w, bias, eps = self.norm
+        return F.layer_norm(x, (d,), w, bias, eps).float().mean(dim=(0, 2))
+
+
+class _CastEncoder(nn.Module):
+    """An encoder (a copy, for bf16) that casts its input frames to the encoder's dtype."""
+
+    def __init__(self, encoder: SequenceEncoder, dtype: torch.dtype) -> None:
+        super().__init__()
+        self.dtype = dtype
+        self.encoder = encoder if dtype == torch.float32 else copy.deepcopy(encoder).to(dtype)
+
+    def forward(self, frames: Tensor) -> Tensor:
+        """(B, T, C, H, W) -> (B, D) in fp32."""
+        out: Tensor = self.encoder(frames.to(self.dtype))
+        return out.float()
+
+
+def _fast_encoder(encoder: SequenceEncoder | None, dtype: torch.dtype) -> nn.Module | None:
+    if encoder is None:
+        return None
+    if isinstance(encoder, ViViTEncoder):
+        return _FastViViT(encoder, dtype)
+    return _CastEncoder(encoder, dtype)
+
+
+class InferenceModel:
+    """Fast `embed` + `score_thresholds` of a GraspOutcomeModel, in fp32 or bf16 encoders.
+
+    fp32 computes the model's function up to float rounding (same decisions); bf16 rounds the
+    encoders to bf16 (weights and activations) and keeps the fusion and threshold head in fp32.
+    The encoder weights are captured at construction.
+    """
+
+    def __init__(self, model: GraspOutcomeModel, precision: Precision = "fp32") -> None:
+        if precision not in PRECISIONS:
+            raise ModelInputError(f"unknown precision {precision!r}; use one of {', '.join(PRECISIONS)}")
+        self.model = model
+        self.precision: Precision = precision
+        dtype = _DTYPES[precision]
+        with torch.no_grad():
+            self.visual = _fast_encoder(model.visual_encoder, dtype)
+            self.tactile = _fast_encoder(model.tactile_encoder, dtype)
+
+    def embed(
+        self,
+        pinch_visual: Tensor | None,
+        pinch_tactile: Tensor | None,
+        slide_visual: Tensor | None,
+        slide_tactile: Tensor | None,
+    ) -> Tensor:
+        """Frames (B, T, 3, H, W) per sequence (None for an unused modality) -> fused (B, 40), fp32."""
+        pinch: list[Tensor] = []
+        slide: list[Tensor] = []
+        # Our own dtypes decide the precision: an enclosing autocast would only add casts.
+        with torch.inference_mode(), torch.autocast(device_type=self._device_type(), enabled=False):
+            for name, encoder, p, s in (
+                ("visual", self.visual, pinch_visual, slide_visual),
+                ("tactile", self.tactile, pinch_tactile, slide_tactile),
+            ):
+                if encoder is None:
+                    continue
+                if p is None or s is None:
+                    raise ModelInputError(
+                        f"a {self.model.spec.modality} model needs the pinch and slide {name} sequences"
+                    )
+                if p.shape != s.shape:
+                    raise ModelInputError(
+                        f"pinch and slide {name} sequences differ in shape: {tuple(p.shape)} vs {tuple(s.shape)}"
+                    )
+                b = p.shape[0]
+                # Pinch and slide share the encoder: one call on both.
+                emb = encoder(torch.cat([p, s], dim=0))
+                pinch.append(emb[:b])
+                slide.append(emb[b:])
+            return self.model.head.fuse(pinch + slide)
+
+    def score_thresholds(self, fused: Tensor, thresholds: Tensor) -> Tensor:
+        """Fused (B, 40) and thresholds (B, K) or (K,) -> logits (B, K, 3), fp32, one head call."""
+        with torch.inference_mode():
+            return self.model.score_thresholds(fused.float(), thresholds)
+
+    def _device_type(self) -> str:
+        return next(self.model.parameters()).device.type
+
+
+_CACHE: weakref.WeakKeyDictionary[GraspOutcomeModel, dict[Precision, tuple[tuple[int, ...], InferenceModel]]]
+_CACHE = weakref.WeakKeyDictionary()
+
+
+def _weights_state(model: GraspOutcomeModel) -> tuple[int, ...]:
+    # In-place updates (optimiser steps, load_state_dict) bump a tensor's version counter.
+    return tuple(v for p in model.parameters() for v in (p.data_ptr(), p._version))
+
+
+def inference_model(model: GraspOutcomeModel, precision: Precision = "fp32") -> InferenceModel:
+    """The InferenceModel of `model` at `precision`, reused while the model's weights are unchanged."""
+    state = _weights_state(model)
+    per_model = _CACHE.setdefault(model, {})
+    cached = per_model.get(precision)
+    if cached is None or cached[0] != state:
+        cached = (state, InferenceModel(model, precision))
+        per_model[precision] = cached
+    return cached[1]
