@@ -21,8 +21,24 @@ differs from a background patch's by less than background tokens differ among th
 phase per patch, vignette, colour cast); the loss settles on the threshold prior within 40
 steps and the attention logits get almost no gradient. No recipe within this test's runtime
 budget (< 90 s on 2 cores: ~1 s per full-batch step on 8 grasps) was found; subtracting each
-sequence's first (no-contact) frame from its frames, x15, 40 steps: 1.003 / 1.001 too. The
-assertion (mass at least 1.2 x area share) therefore fails today and
+sequence's first (no-contact) frame from its frames, x15, 40 steps: 1.003 / 1.001 too.
+Contact-position label (the model then needs the contact: a CLS token under uniform attention
+sees the mean of the layer-normed patch tokens, in which the position embedding is a constant,
+so only attention to the contact patches, or the weak layer-norm interaction, tells where it
+is): the bare tiny TimeSformer encoder (tactile geometry) plus a linear readout of its CLS
+embedding, trained on simulator GelSight frames rendered directly with GelSightRenderer (apple
+and tomato instances, 4 sensor setups, contact centre drawn uniformly in x 35-165, y 25-125 px,
+no shear), held-out 48 of 208 grasps, Adam on random mini-batches; mass/area ratio raw last
+block / rollout over the held-out frames: quadrant label, 4 frames, max depth ~5.6 px (1 mm
+closure), batch 32, lr 3e-3, 150 steps: loss 1.38 (chance), test accuracy 0.25, 1.000 / 1.000;
+left/right label, max depth 8-14 px (contact ~16 % of the frame), 2 frames, batch 16, lr 1e-2,
+120 steps: accuracy 0.65, 1.009 / 1.003; 1 frame, qkv x10, lr 3e-3, 160 steps: 0.50,
+1.019 / 1.007; same with one sensor setup: 0.58, 1.023 / 1.008; qkv x5 and position
+embedding x25: 0.50, 1.000 / 1.000; qkv x5, 400 steps: 0.50, 1.003 / 1.001; default init, lr
+1e-3, 300 steps: 0.50, 1.000 / 1.000 (loss never clearly below 0.64). The contact is plain
+in these frames (mean |change| 24 grey levels inside the contact, 2.7 outside), yet a few
+hundred steps (the most this test can afford: ~0.3 s CPU per 16-frame step on 2 cores) do not get the model off the chance plateau, so the attention never
+leaves uniform. The assertion (mass at least 1.2 x area share) therefore fails today and
 is marked xfail(strict): it turns into a failure the day a training recipe makes the model
 attend to contact, so this file must then be updated.
 """
