@@ -39,8 +39,9 @@ embedding x25: 0.50, 1.000 / 1.000; qkv x5, 400 steps: 0.50, 1.003 / 1.001; defa
 in these frames (mean |change| 24 grey levels inside the contact, 2.7 outside), yet a few
 hundred steps (the most this test can afford: ~0.3 s CPU per 16-frame step on 2 cores) do
 not get the model off the chance plateau, so the attention never leaves uniform. The
-assertion (mass at least 1.2 x area share) therefore fails today and is marked xfail(strict): it turns into a failure the day a training recipe makes the model
-attend to contact, so this file must then be updated.
+assertion (mass at least 1.2 x area share) therefore fails today and is marked
+xfail(strict): it turns into a failure the day a training recipe makes the model attend to
+contact, so this file must then be updated.
 """
 
 from __future__ import annotations
