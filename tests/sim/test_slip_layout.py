@@ -104,3 +104,16 @@ def test_slip_moves_the_object_relative_to_the_fingers(label: int) -> None:
         assert relative[-1] > 5.0
     else:
         assert max(abs(v) for v in relative) < 1e-9
+
+
+def test_lift_depth_maps_read_back_in_c_order(slip_dataset: Path) -> None:
+    # Stored frame axis innermost (Fortran order); read back as ordinary (T, H, W) stacks.
+    import numpy as np
+
+    from vtlog.sim import read_depth_maps
+
+    for record in read_truth(slip_dataset)["episodes"].values():
+        depth = read_depth_maps(slip_dataset, record)["lift_depth"]
+        assert depth.flags.c_contiguous and depth.shape == (21, 150, 200)
+        maxima = depth.reshape(21, -1).max(axis=1).astype(np.float32)
+        assert np.allclose(maxima, record["max_depth"]["lift"], rtol=2e-3, atol=1e-3)

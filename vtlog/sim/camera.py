@@ -66,6 +66,7 @@ class CameraRenderer:
         setup = int(rng.integers(0, 2**31 - 1)) if setup_seed is None else setup_seed
         self._background, self._noise = _camera_setup(backdrop, setup)
         self._sprite, self._mask, self._relief = _sprite(instance)
+        self._squeezed: tuple[tuple[int, int], ByteImage, ByteImage] | None = None
         jitter = instance.placement_jitter_mm
         self._centre = (WIDTH / 2 + jitter[0] * PX_PER_MM, HEIGHT * 0.5 + jitter[1] * PX_PER_MM)
         self._rng = rng
@@ -123,19 +124,27 @@ class CameraRenderer:
             polys.append((np.round(body).astype(np.int32), side < 0))
         return polys
 
-    def render(self, frame: CameraFrame) -> ByteImage:
-        """One BGR 640x480 frame."""
+    def render(self, frame: CameraFrame, out: ByteImage | None = None) -> ByteImage:
+        """One BGR 640x480 frame (into ``out``, a reused 480x640x3 buffer, if given)."""
         k = int(self._rng.integers(0, 2))
         # Adding the noise makes the frame's copy of the backdrop (one pass instead of two).
-        img = np.asarray(cv2.add(self._background, self._noise[k]), np.uint8)
+        if out is None:
+            img = np.asarray(cv2.add(self._background, self._noise[k]), np.uint8)
+        else:
+            img = out
+            cv2.add(self._background, self._noise[k], dst=img)
         x0, y0, width, height, sw = self._object_rect(frame)
         if width != sw or height != self._mask.shape[0]:
-            sprite = np.asarray(
-                cv2.resize(self._sprite, (width, height), interpolation=cv2.INTER_LINEAR), np.uint8
-            )
-            mask = np.asarray(
-                cv2.resize(self._mask, (width, height), interpolation=cv2.INTER_NEAREST), np.uint8
-            )
+            # The squeezed sprite is kept for the next frame: within a hold the squeeze is constant.
+            if self._squeezed is None or self._squeezed[0] != (width, height):
+                sprite = np.asarray(
+                    cv2.resize(self._sprite, (width, height), interpolation=cv2.INTER_LINEAR), np.uint8
+                )
+                mask = np.asarray(
+                    cv2.resize(self._mask, (width, height), interpolation=cv2.INTER_NEAREST), np.uint8
+                )
+                self._squeezed = ((width, height), sprite, mask)
+            _, sprite, mask = self._squeezed
         else:
             sprite, mask = self._sprite, self._mask
         self._paste(img, sprite, mask, x0, y0)

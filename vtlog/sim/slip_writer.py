@@ -75,12 +75,19 @@ class SlipJob:
         return 0 if float(self.instance.gel_depth_px(self.closure_mm)) < self.instance.slip_limit else 1
 
 
-def gelsight_streams(gel: npt.NDArray[np.uint8]) -> tuple[npt.NDArray[np.uint8], npt.NDArray[np.uint8]]:
+def gelsight_streams(
+    gel: npt.NDArray[np.uint8],
+    out: tuple[npt.NDArray[np.uint8], npt.NDArray[np.uint8]] | None = None,
+) -> tuple[npt.NDArray[np.uint8], npt.NDArray[np.uint8]]:
     """The 640x480 GelSight frame and its BGR->Lab version (converted before the smooth
-    upscale, which is 10x cheaper and equal to converting after it up to rounding)."""
-    lab = np.asarray(cv2.cvtColor(gel, cv2.COLOR_BGR2Lab), np.uint8)
-    big = np.asarray(cv2.resize(gel, SLIP_FRAME, interpolation=cv2.INTER_LINEAR), np.uint8)
-    lab_big = np.asarray(cv2.resize(lab, SLIP_FRAME, interpolation=cv2.INTER_LINEAR), np.uint8)
+    upscale, which is 10x cheaper and equal to converting after it up to rounding).
+    ``out``: two 480x640x3 buffers to upscale into (reused frame after frame)."""
+    if out is None:
+        out = (np.empty((*SLIP_FRAME[::-1], 3), np.uint8), np.empty((*SLIP_FRAME[::-1], 3), np.uint8))
+    big, lab_big = out
+    lab = cv2.cvtColor(gel, cv2.COLOR_BGR2Lab)
+    cv2.resize(gel, SLIP_FRAME, dst=big, interpolation=cv2.INTER_LINEAR)
+    cv2.resize(lab, SLIP_FRAME, dst=lab_big, interpolation=cv2.INTER_LINEAR)
     return big, lab_big
 
 
@@ -132,19 +139,32 @@ def run(job: SlipJob, root: Path) -> JobResult:
     rng = stream_rng(job.seed, KIND_KEY, 1, job.object_index, job.grasp_index)
     # The Li et al. GelSight frames are soft-focused 640x480: render at 200x150, upscale.
     scene = Scene(job.instance, rng, gel_size=SLIP_GEL_RENDER, backdrop="light", setup_seed=job.setup_seed)
-    action = scene.render("lift", lift_window_states(job.instance, scene.contact_centre, job.closure_mm))
+    states = lift_window_states(job.instance, scene.contact_centre, job.closure_mm)
     folder = root / job.object_name / f"{job.width_id}_mm"
     folder.mkdir(parents=True, exist_ok=True)
     frames = list(range(job.key - LIFT_KEY_OFFSET, job.key - LIFT_KEY_OFFSET + LIFT_FRAMES))
     stem = f"imgw{job.width_id}{job.session}"
-    for frame, cam, gel in zip(frames, action.camera, action.gelsight, strict=True):
-        gel_big, lab_big = gelsight_streams(gel)
+    # Frame by frame (as Scene.render, camera then GelSight, so the same RNG draws), each
+    # written at once from reused 640x480 buffers: no list of full frames, no fresh pages.
+    shape = (SLIP_FRAME[1], SLIP_FRAME[0], 3)
+    cam_buf = np.empty(shape, np.uint8)
+    big_bufs = (np.empty(shape, np.uint8), np.empty(shape, np.uint8))
+    maps: list[npt.NDArray[np.float32]] = []
+    for frame, state in zip(frames, states, strict=True):
+        cam = scene.camera.render(state.camera, out=cam_buf)
+        gel, depth = scene.gelsight.render(state.tactile)
+        maps.append(depth)
+        gel_big, lab_big = gelsight_streams(gel, big_bufs)
         write_image(folder / f"external_{stem}{frame:08d}.jpg", cam)
         write_image(folder / f"gelsight_{stem}{frame:08d}.jpg", gel_big)
         write_image(folder / f"gelsight_lab_{stem}{frame:08d}.jpg", lab_big)
+    depth_maps = np.stack(maps)
+    max_depth = [float(v) for v in depth_maps.reshape(len(maps), -1).max(axis=1)]
     key = f"{job.object_name}/{job.width_id}"
     arrays = f"{TRUTH_ARRAYS}/{job.object_name}/{job.width_id}.npz"
-    write_npz(root / arrays, {"lift_depth": action.depth_maps.astype(np.float16)})
+    # Stored frame axis innermost (Fortran order; np.load gives the same (T, H, W) values):
+    # the lift's frames repeat much of one another, which deflate then finds in its window.
+    write_npz(root / arrays, {"lift_depth": np.asfortranarray(depth_maps.astype(np.float16))})
     label = job.label
     record: dict[str, Any] = {
         "class": job.instance.class_name,
@@ -158,9 +178,9 @@ def run(job: SlipJob, root: Path) -> JobResult:
         "outcome": "slip" if label == 0 else "stable",
         "frames": frames,
         "key_frame": job.key,
-        "max_depth": {"lift": action.max_depth},
+        "max_depth": {"lift": max_depth},
         "arrays": arrays,
-        "depth_map_size": [int(action.depth_maps.shape[2]), int(action.depth_maps.shape[1])],
+        "depth_map_size": [int(depth_maps.shape[2]), int(depth_maps.shape[1])],
     }
     line = (
         job.object_index,

@@ -69,12 +69,18 @@ class GelSightRenderer:
         # keyed by seeds: a session's grasps share one sensor and reuse never changes a pixel.
         setup = int(rng.integers(0, 2**31 - 1)) if setup_seed is None else setup_seed
         self._background, self._markers, self._noise = _sensor_setup(width, height, setup)
+        self._noise_planes = _noise_planes(width, height, setup)
         half = 1.6 * self.scale
         self._square = np.array([[-half, -half], [half, -half], [half, half], [-half, half]], np.float32)
         # Printed labels are flat to the touch: the gel sees them as a smooth surface.
         family = "smooth" if instance.texture == "printed" else instance.texture
         self._texture = _texture(family, instance.texture_seed, width, height)
         self._texture_amp = 0.5 * instance.texture_amplitude
+        self._texture_factor = np.asarray(1.0 + self._texture_amp * self._texture, np.float32)
+        self._profile_key: tuple[float, float] | None = None
+        self._profile_q: FloatImage | None = None
+        self._planes = tuple(np.ascontiguousarray(self._background[..., c]) for c in range(3))
+        self._mask = np.zeros((height, width), np.uint8)
         self._rng = rng
         radius = CURVATURE_PX_PER_MM * instance.curvature_mm * self.scale
         shape = instance.shape
@@ -89,12 +95,13 @@ class GelSightRenderer:
             self._radii = (radius, radius)
         self._tilt = math.radians(instance.tilt_deg * 2.0)
 
-    def depth_map(self, frame: TactileFrame) -> FloatImage:
-        """The indentation depth map (px) of a contact state, at the output resolution."""
-        if frame.depth_px <= 0.0:
-            return np.zeros((self.height, self.width), np.float32)
-        cx = frame.center[0] * self.scale
-        cy = frame.center[1] * self.scale
+    def _profile(self, center: tuple[float, float]) -> FloatImage:
+        """The contact's indentation profile ``q`` (px) around a centre: depth = max(d - q, 0).
+        It depends only on the centre (fixed within an episode), so it is kept for the last one."""
+        if self._profile_key == center and self._profile_q is not None:
+            return self._profile_q
+        cx = center[0] * self.scale
+        cy = center[1] * self.scale
         dx = self._xs - cx
         dy = self._ys - cy
         cos_t, sin_t = math.cos(self._tilt), math.sin(self._tilt)
@@ -111,27 +118,45 @@ class GelSightRenderer:
             q = du * du / (2 * rx)
             if math.isfinite(ry):
                 q = q + dv * dv / (2 * ry)
-        depth = np.maximum(frame.depth_px * self.scale - q, 0.0)
+        self._profile_key = center
+        self._profile_q = np.asarray(q, np.float32)
+        return self._profile_q
+
+    def depth_map(self, frame: TactileFrame) -> FloatImage:
+        """The indentation depth map (px) of a contact state, at the output resolution."""
+        if frame.depth_px <= 0.0:
+            return np.zeros((self.height, self.width), np.float32)
+        q = self._profile(frame.center)
+        depth = np.subtract(np.float32(frame.depth_px * self.scale), q)
+        np.maximum(depth, 0.0, out=depth)
         ox = round(frame.surface_offset[0] * self.scale) % self.width
         oy = round(frame.surface_offset[1] * self.scale) % self.height
-        tex = self._texture[oy : oy + self.height, ox : ox + self.width]
-        depth = depth * (1.0 + self._texture_amp * tex)
-        return np.asarray(np.maximum(depth, 0.0) / self.scale, np.float32)
+        # The texture factor (1 + amp * texture) is precomputed over the whole (slidable) texture.
+        np.multiply(depth, self._texture_factor[oy : oy + self.height, ox : ox + self.width], out=depth)
+        np.maximum(depth, 0.0, out=depth)
+        if self.scale != 1.0:
+            depth /= np.float32(self.scale)
+        return depth
 
     def render(self, frame: TactileFrame) -> tuple[ByteImage, FloatImage]:
         """One BGR frame and its true depth map (px, at the output resolution)."""
         depth = self.depth_map(frame)
-        img = self._background.copy()
+        # Planar float32 (one plane per colour, no strided channel access), merged once as bytes.
+        bg_b, bg_g, bg_r = self._planes
         if frame.depth_px > 0.0:
-            gx = cv2.Sobel(depth, cv2.CV_32F, 1, 0, ksize=3) * (1.0 / 8.0)
-            gy = cv2.Sobel(depth, cv2.CV_32F, 0, 1, ksize=3) * (1.0 / 8.0)
-            gain = SHADING_GAIN
-            img[..., 2] += gain * gx  # red light from the left lights slopes facing left
-            img[..., 1] += gain * 0.9 * gy
-            img[..., 0] -= gain * gx
-            img += (2.0 * depth)[..., None]
+            # Photometric shading from the three LEDs: red light from the left lights slopes
+            # facing left (blue the opposite), green from the top; deeper gel is brighter.
+            gx = cv2.Sobel(depth, cv2.CV_32F, 1, 0, ksize=3, scale=SHADING_GAIN / 8.0)
+            gy = cv2.Sobel(depth, cv2.CV_32F, 0, 1, ksize=3, scale=SHADING_GAIN * 0.9 / 8.0)
+            lift = cv2.add(depth, depth)
+            planes = [
+                cv2.add(cv2.subtract(bg_b, gx), lift),
+                cv2.add(cv2.add(bg_g, gy), lift),
+                cv2.add(cv2.add(bg_r, gx), lift),
+            ]
             smooth = cv2.GaussianBlur(depth, (0, 0), sigmaX=5.0 * self.scale)
         else:
+            planes = [bg_b.copy(), bg_g.copy(), bg_r.copy()]
             smooth = None
         markers = self._markers
         if smooth is not None:
@@ -154,14 +179,24 @@ class GelSightRenderer:
             markers = markers + weight[:, None] * shear[None, :] + push
         # Markers are small dark squares (as printed on real gels), drawn in one fillPoly call
         # at 1/16 px precision and softened by the optics.
-        mask = np.zeros((self.height, self.width), np.uint8)
+        mask = self._mask
+        mask.fill(0)
         corners = np.round((markers[:, None, :] + self._square[None, :, :]) * 16).astype(np.int32)
         cv2.fillPoly(mask, list(corners), 255, cv2.LINE_AA, shift=4)
-        mask = np.asarray(cv2.GaussianBlur(mask, (3, 3), 0), np.uint8)
-        dark = 1.0 - (0.78 / 255.0) * mask.astype(np.float32)
-        img *= dark[..., None]
-        img += self._noise[int(self._rng.integers(0, len(self._noise)))]
-        return np.clip(img, 0, 255).astype(np.uint8), depth
+        # Darkening 1 - 0.78 * mask / 255 by table lookup.
+        dark = cv2.LUT(cv2.GaussianBlur(mask, (3, 3), 0), _DARK_LUT)
+        noise = self._noise_planes[int(self._rng.integers(0, len(self._noise_planes)))]
+        out = []
+        for plane, grain in zip(planes, noise, strict=True):
+            cv2.multiply(plane, dark, dst=plane)
+            # Noise, saturation and the byte conversion in one pass; the noise bank carries
+            # -0.5, so OpenCV's rounding conversion truncates like clip + astype(uint8).
+            out.append(cv2.add(plane, grain, dtype=cv2.CV_8U))
+        return np.asarray(cv2.merge(out), np.uint8), depth
+
+
+_DARK_LUT = (1.0 - (0.78 / 255.0) * np.arange(256, dtype=np.float32)).astype(np.float32).reshape(1, 256)
+"""Marker darkening per (blurred) mask value."""
 
 
 def _make_background(width: int, height: int, rng: np.random.Generator) -> FloatImage:
@@ -202,6 +237,15 @@ def _sensor_setup(width: int, height: int, setup: int) -> tuple[FloatImage, Floa
     markers = _make_markers(width, height, rng)
     noise = [rng.standard_normal((height, width, 3), dtype=np.float32) * 2.2 for _ in range(4)]
     return background, markers, noise
+
+
+@functools.lru_cache(maxsize=8)
+def _noise_planes(width: int, height: int, setup: int) -> list[tuple[FloatImage, FloatImage, FloatImage]]:
+    """The sensor's noise frames as planes, less 0.5 (see render)."""
+    return [
+        tuple(np.ascontiguousarray(n[..., c] - np.float32(0.5)) for c in range(3))  # type: ignore[misc]
+        for n in _sensor_setup(width, height, setup)[2]
+    ]
 
 
 @functools.lru_cache(maxsize=16)

@@ -57,7 +57,12 @@ def write_npz(path: Path, arrays: dict[str, npt.NDArray[Any]]) -> None:
             # The per-entry level is private before Python 3.13 (public compress_level after).
             setattr(info, "compress_level" if hasattr(info, "compress_level") else "_compresslevel", 1)
             with archive.open(info, "w", force_zip64=True) as handle:
-                np.lib.format.write_array(handle, np.ascontiguousarray(arrays[name]), allow_pickle=False)
+                array = arrays[name]
+                # A Fortran-ordered array is kept so (its .npy says so): frame-major depth stacks
+                # compress faster and smaller with the frame axis innermost (see slip_writer).
+                if not array.flags.f_contiguous or array.flags.c_contiguous:
+                    array = np.ascontiguousarray(array)
+                np.lib.format.write_array(handle, array, allow_pickle=False)
 
 
 def clean_json(value: Any) -> Any:
@@ -116,6 +121,6 @@ def read_depth_maps(root: str | Path, record: dict[str, Any]) -> dict[str, npt.N
     path = Path(root) / str(record["arrays"])
     try:
         with np.load(path, allow_pickle=False) as data:
-            return {name: data[name] for name in data.files}
+            return {name: np.ascontiguousarray(data[name]) for name in data.files}
     except (OSError, ValueError, zipfile.BadZipFile) as exc:
         raise SimulatorError(f"cannot read depth maps ({exc})", path=path) from None
