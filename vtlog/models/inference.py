@@ -46,26 +46,33 @@ class _FastViViTBlock:
         def cast(t: Tensor) -> Tensor:
             return t.detach().to(dtype).contiguous()
 
+        def fp32(t: Tensor) -> Tensor:
+            return t.detach().float().contiguous()
+
+        self.dtype = dtype
         self.heads = attn.heads_per_branch
-        self.attn_norm = (cast(block.attn_norm.weight), cast(block.attn_norm.bias), block.attn_norm.eps)
+        # The residual stream and the layer norms stay fp32 (as under autocast); only the matmul
+        # and attention inputs are rounded to `dtype`, so bf16 decisions track fp32 ones.
+        self.attn_norm = (fp32(block.attn_norm.weight), fp32(block.attn_norm.bias), block.attn_norm.eps)
         # One matmul for both branches: rows [0, 3D) are spatial q,k,v, rows [3D, 6D) temporal.
         self.qkv = cast(torch.cat([attn.qkv_spatial.weight, attn.qkv_temporal.weight]))
         self.proj_spatial = cast(attn.proj.weight[:, :dim])
         self.proj_temporal_t = cast(attn.proj.weight[:, dim:]).t()
         self.proj_bias = cast(attn.proj.bias)
-        self.mlp_norm = (cast(block.mlp_norm.weight), cast(block.mlp_norm.bias), block.mlp_norm.eps)
+        self.mlp_norm = (fp32(block.mlp_norm.weight), fp32(block.mlp_norm.bias), block.mlp_norm.eps)
         self.fc1 = (cast(block.mlp.fc1.weight), cast(block.mlp.fc1.bias))
         self.fc2 = (cast(block.mlp.fc2.weight), cast(block.mlp.fc2.bias))
         # For 8-frame temporal attention the explicit product beats the fused kernel in bf16 (not fp32).
         self.temporal_explicit = dtype == torch.bfloat16
 
     def __call__(self, x: Tensor) -> Tensor:
-        """Tokens (T, B, N, D) -> (T, B, N, D), contiguous in and out."""
+        """fp32 tokens (T, B, N, D) -> (T, B, N, D), contiguous in and out."""
         t, b, n, d = x.shape
         h = self.heads
         e = d // h
         w, bias, eps = self.attn_norm
-        qkv = F.linear(F.layer_norm(x, (d,), w, bias, eps), self.qkv).view(t, b, n, 2, 3, h, e)
+        normed = F.layer_norm(x, (d,), w, bias, eps).to(self.dtype)
+        qkv = F.linear(normed, self.qkv).view(t, b, n, 2, 3, h, e)
         # Spatial: batch (T*B), tokens N; temporal: batch (B*N), tokens T. Both are plain views.
         s = qkv[:, :, :, 0].reshape(t * b, n, 3, h, e).permute(2, 0, 3, 1, 4)
         tq = qkv[:, :, :, 1].reshape(t, b * n, 3, h, e).permute(2, 1, 3, 0, 4)
@@ -82,7 +89,7 @@ class _FastViViTBlock:
         out.addmm_(temporal_tokens, self.proj_temporal_t)
         x = x + out.view(t, b, n, d)
         w, bias, eps = self.mlp_norm
-        hidden = F.gelu(F.linear(F.layer_norm(x, (d,), w, bias, eps), *self.fc1))
+        hidden = F.gelu(F.linear(F.layer_norm(x, (d,), w, bias, eps).to(self.dtype), *self.fc1))
         return x.add_(F.linear(hidden, *self.fc2))
 
 
@@ -101,7 +108,7 @@ class _FastViViT(nn.Module):
         self.conv_bias = None if conv.bias is None else conv.bias.detach().to(dtype)
         self.stride = conv.stride
         # (1, 1, N, D) + (1, T, 1, D) -> frame-major (T, 1, N, D).
-        self.position = (encoder.pos_embed + encoder.time_embed).detach().to(dtype).transpose(0, 1)
+        self.position = (encoder.pos_embed + encoder.time_embed).detach().float().transpose(0, 1)
         self.blocks: list[_FastViViTBlock] = []
         for block in encoder.blocks:
             if not isinstance(block, FactorisedBlock):
@@ -110,8 +117,8 @@ class _FastViViT(nn.Module):
                 )
             self.blocks.append(_FastViViTBlock(block, dtype))
         self.norm = (
-            encoder.norm.weight.detach().to(dtype),
-            encoder.norm.bias.detach().to(dtype),
+            encoder.norm.weight.detach().float(),
+            encoder.norm.bias.detach().float(),
             encoder.norm.eps,
         )
 
@@ -125,12 +132,12 @@ class _FastViViT(nn.Module):
         images.copy_(frames.transpose(0, 1)).mul_(PIXEL_SCALE)
         patches = F.conv2d(images.view(t * b, c, hh, ww), self.conv_weight, self.conv_bias, self.stride)
         n = patches.shape[2] * patches.shape[3]
-        x = patches.flatten(2).transpose(1, 2).reshape(t, b, n, d).contiguous()
+        x = patches.flatten(2).transpose(1, 2).reshape(t, b, n, d).float()  # the fp32 residual stream
         x.add_(self.position)
         for block in self.blocks:
             x = block(x)
         w, bias, eps = self.norm
-        return F.layer_norm(x, (d,), w, bias, eps).float().mean(dim=(0, 2))
+        return F.layer_norm(x, (d,), w, bias, eps).mean(dim=(0, 2))
 
 
 class _CastEncoder(nn.Module):
