@@ -11,15 +11,24 @@ step, at a fraction of the cost).
 
 Default learning rate: 5e-5 for the paper presets (the paper's value); 1e-3 for the small and
 tiny presets, which have few layers and learn too slowly at 5e-5 for a short CPU run.
+
+CPU speed: `train` raises glibc's malloc thresholds (`vtlog.runtime.tune_allocator`) so the
+large input batches are not page-faulted in again every step, and runs torch with
+`TrainConfig.threads` intra-op threads (default `default_threads()`: one thread when the
+machine's CPUs are already busy, since OpenMP's spinning barriers make two threads on two
+contended cores several times slower than one; measured 1.4-1.9 s vs 0.13-0.2 s per sample
+for a tiny ViViT step at load 11 on 2 cores). The previous thread count is restored on return.
 """
 
 from __future__ import annotations
 
 import csv
 import json
+import os
 import random
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -49,6 +58,7 @@ from vtlog.models.checkpoint import Model, checkpoint_config, load_checkpoint, s
 from vtlog.models.grasp_model import GraspOutcomeModel
 from vtlog.models.presets import FAMILIES, MODALITIES, PRESET_NAMES, default_spec
 from vtlog.models.slip_model import SlipDetectionModel
+from vtlog.runtime import tune_allocator
 from vtlog.splits import DEFAULT_SPLIT, Split, make_splits, parse_split
 
 PAPER_LR = 5e-5
@@ -85,6 +95,7 @@ class TrainConfig:
     seed: int = 0
     device: str = "cpu"
     workers: int = 0
+    threads: int | None = None  # torch intra-op threads; None: default_threads()
     cache_dir: Path | None = None
     progress: bool = True
     force: bool = False
@@ -144,6 +155,25 @@ def normalise_modality(modality: str) -> str:
     return MODALITY_ALIASES[modality]
 
 
+def default_threads() -> int:
+    """Intra-op threads for a training run: torch's default, but no more than the idle CPUs.
+
+    Idle CPUs: the usable CPU count less the 1-minute load average, rounded, at least 1. On
+    CPUs busy with other processes OpenMP's barriers spin while a peer thread is descheduled,
+    and one thread is far faster than two; on an idle machine torch's default is kept.
+    """
+    current = torch.get_num_threads()
+    try:
+        cpus = len(os.sched_getaffinity(0))
+    except AttributeError:  # not Linux
+        cpus = os.cpu_count() or 1
+    try:
+        load = os.getloadavg()[0]
+    except OSError:
+        return current
+    return max(1, min(current, cpus, round(cpus - load)))
+
+
 def seed_everything(seed: int) -> None:
     """Seed Python, NumPy and torch."""
     random.seed(seed)
@@ -158,6 +188,8 @@ def _check(config: TrainConfig) -> None:
         raise TrainingError(f"unknown preset {config.preset!r}; choose one of {', '.join(PRESET_NAMES)}")
     if config.epochs < 1:
         raise TrainingError(f"epochs must be at least 1, got {config.epochs}")
+    if config.threads is not None and config.threads < 1:
+        raise TrainingError(f"threads must be at least 1, got {config.threads}")
     if config.task == "fruit" and config.init_from is None:
         raise TrainingError(
             "--task fruit trains the object-class head of a grasp model: pass --init-from CKPT"
@@ -262,6 +294,37 @@ def _embedding_set(
     return TensorDataset(torch.cat(embeddings), torch.cat(targets))
 
 
+def _standardisation(embeddings: Tensor) -> tuple[Tensor, Tensor]:
+    """Per-dimension mean and scale (std, floored) of training embeddings (N, F)."""
+    mean = embeddings.mean(dim=0)
+    scale = embeddings.std(dim=0, correction=0) if embeddings.shape[0] > 1 else torch.ones_like(mean)
+    return mean, scale.clamp_min(1e-6)
+
+
+@contextmanager
+def _folded_standardisation(model: Model, standardised: tuple[Tensor, Tensor] | None) -> Iterator[None]:
+    """While open, the object head's first layer takes raw embeddings: W' = W / scale, b' = b - W' mean.
+
+    The head trains on (x - mean) / scale; a saved checkpoint must classify raw fused embeddings.
+    """
+    head = getattr(model, "object_head", None)
+    if standardised is None or head is None:
+        yield
+        return
+    mean, scale = standardised
+    layer: nn.Linear = head.fc1
+    weight, bias = layer.weight.detach().clone(), layer.bias.detach().clone()
+    with torch.no_grad():
+        layer.weight.div_(scale)
+        layer.bias.sub_(layer.weight @ mean)
+    try:
+        yield
+    finally:
+        with torch.no_grad():
+            layer.weight.copy_(weight.to(layer.weight.device))
+            layer.bias.copy_(bias.to(layer.bias.device))
+
+
 Step = Callable[[dict[str, Tensor] | list[Tensor]], tuple[Tensor, Tensor]]
 
 
@@ -331,7 +394,12 @@ def train_split(
             path=config.data_dir,
         )
     generator = torch.Generator().manual_seed(config.seed + split_index)
-    loader_options: dict[str, Any] = {"num_workers": config.workers, "persistent_workers": config.workers > 0}
+    standardised: tuple[Tensor, Tensor] | None = None
+    loader_options: dict[str, Any] = {
+        "num_workers": config.workers,
+        "persistent_workers": config.workers > 0,
+        "pin_memory": device.type == "cuda",
+    }
     train_loader: DataLoader[Any]
     val_loader: DataLoader[Any]
     if config.task == "fruit":
@@ -342,6 +410,14 @@ def train_split(
             parameter.requires_grad_(True)
         train_set = _embedding_set(model, datasets["train"], device, config.workers)  # type: ignore[arg-type]
         val_set = _embedding_set(model, datasets["val"], device, config.workers)  # type: ignore[arg-type]
+        # The fused embedding of an outcome-trained model varies little around a large offset
+        # (tiny ViViT on simulated fruit: per-dimension std 0.004 vs mean |value| 0.94), too
+        # little for the head to learn from: train on standardised embeddings and fold the
+        # standardisation into the head's first layer whenever it is saved.
+        mean, scale = _standardisation(train_set.tensors[0])
+        train_set = TensorDataset((train_set.tensors[0] - mean) / scale, train_set.tensors[1])
+        val_set = TensorDataset((val_set.tensors[0] - mean) / scale, val_set.tensors[1])
+        standardised = (mean.to(device), scale.to(device))
         train_loader = DataLoader(train_set, batch_size=batch_size, shuffle=True, generator=generator)
         val_loader = DataLoader(val_set, batch_size=batch_size)
         head = model.object_head
@@ -408,13 +484,14 @@ def train_split(
             f"val loss {val_loss:.4f} acc {val_acc:.3f} | {seconds:.1f} s"
         )
         info = {**training_info, "epoch": epoch, "val_accuracy": val_acc, "val_loss": val_loss}
-        model.cpu()
-        if val_acc > best_accuracy:
-            best_accuracy = val_acc
-            result.best_epoch, result.best_val_accuracy = epoch, val_acc
-            save_checkpoint(model, checkpoint_config(model, info), result.best)
-        save_checkpoint(model, checkpoint_config(model, info), result.last)
-        model.to(device)
+        with _folded_standardisation(model, standardised):
+            model.cpu()
+            if val_acc > best_accuracy:
+                best_accuracy = val_acc
+                result.best_epoch, result.best_val_accuracy = epoch, val_acc
+                save_checkpoint(model, checkpoint_config(model, info), result.best)
+            save_checkpoint(model, checkpoint_config(model, info), result.last)
+            model.to(device)
         _write_metrics(run_dir, result.history)
     if split.test:
         best_model, _ = load_checkpoint(result.best)
@@ -437,8 +514,21 @@ def train_split(
 
 
 def train(config: TrainConfig, echo: Callable[[str], None] = print) -> TrainResult:
-    """Train on every split of `config.split`; records the best checkpoint in the registry."""
+    """Train on every split of `config.split`; records the best checkpoint in the registry.
+
+    Runs with `config.threads` torch threads (default `default_threads()`), restored on return.
+    """
     _check(config)
+    tune_allocator()
+    previous_threads = torch.get_num_threads()
+    torch.set_num_threads(config.threads or default_threads())
+    try:
+        return _train(config, echo)
+    finally:
+        torch.set_num_threads(previous_threads)
+
+
+def _train(config: TrainConfig, echo: Callable[[str], None]) -> TrainResult:
     records = task_records(list_episodes(config.data_dir), config.task, config.data_dir)
     splits = make_splits(records, config.split or DEFAULT_SPLIT, config.seed)
     if config.task == "fruit":
@@ -477,6 +567,7 @@ __all__ = [
     "TrainResult",
     "TrainingError",
     "default_lr",
+    "default_threads",
     "normalise_modality",
     "plot_metrics",
     "seed_everything",

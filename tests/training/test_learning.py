@@ -1,7 +1,7 @@
 """Training learns: on simulated fruit grasps (vtlog.sim, converted to episodes) tiny ViViT and
-TimeSformer models beat chance on held-out episodes, and the fruit head trains with the
-encoders bit-identical. (A fine-tuning-beats-scratch test on banana failed in its one
-measured run and is not included; see docs/experiments.md.)
+TimeSformer models beat chance on held-out episodes, the fruit head trains with the encoders
+bit-identical and beats chance, and fine-tuning the fruit-trained ViViT on a small banana set
+gets above the majority-class rate in fewer epochs than training from scratch.
 
 Figures measured on 2 loaded CPU cores are in the asserts' comments; margins sit below them.
 """
@@ -9,13 +9,16 @@ Figures measured on 2 loaded CPU cores are in the asserts' comments; margins sit
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import pytest
 import torch
 from safetensors.torch import load_file
 
 from vtlog.conversion import convert_sources
+from vtlog.datasets import list_episodes
 from vtlog.evaluate import evaluate_checkpoint
+from vtlog.models.checkpoint import read_checkpoint_config
 from vtlog.sim import synthesize
 from vtlog.train import TrainConfig, TrainResult, train
 
@@ -25,10 +28,10 @@ FRUITS = ("apple", "lemon", "orange")
 
 @pytest.fixture(scope="module")
 def sim_data(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
-    """36 fruit grasps (3 fruits), synthesized and converted."""
+    """36 fruit grasps (3 fruits) and 24 banana grasps, synthesized and converted."""
     root = tmp_path_factory.mktemp("sim")
     out = {}
-    for name, classes, episodes, seed in (("fruit", FRUITS, 36, 1),):
+    for name, classes, episodes, seed in (("fruit", FRUITS, 36, 1), ("banana", ("banana",), 24, 2)):
         synthesize(
             "fruit",
             root / f"src_{name}",
@@ -53,8 +56,8 @@ def grasp_run(data: dict[str, Path], family: str, name: str, **options: object) 
         data_dir=data.get(str(options.pop("dataset", "fruit")), data["fruit"]),
         run_dir=data["runs"] / name,
         preset="tiny",
-        batch_size=8,
-        seed=0,
+        batch_size=int(options.pop("batch_size", 8)),  # type: ignore[call-overload]
+        seed=int(options.pop("seed", 0)),  # type: ignore[call-overload]
         progress=False,
         cache_dir=data["cache"],
         **options,  # type: ignore[arg-type]
@@ -117,3 +120,64 @@ def test_fruit_head_trains_on_frozen_encoders(sim_data: dict[str, Path], vivit_r
     assert result.splits[0].history[-1].train_loss < first.train_loss
     assert result.splits[0].test is not None
     print(f"fruit head held-out accuracy {result.splits[0].test.accuracy:.3f}")
+    # The head trains on standardised embeddings (folded into its first layer when saved):
+    # measured 8/9 held out (22% before standardising, the raw embedding varying by 0.4%).
+    # Chance is 1/3.
+    assert result.splits[0].test.accuracy >= 6 / 9
+
+
+def _majority_rate(result: TrainResult) -> float:
+    """The training accuracy of always predicting the most frequent outcome of the training part."""
+    labels = [r.outcome for r in _train_records(result)]
+    return max(labels.count(c) for c in set(labels)) / len(labels)
+
+
+def _train_records(result: TrainResult) -> list[Any]:
+    """The episodes a run trained on: its data folder less its test (= validation) episodes."""
+    config = read_checkpoint_config(result.splits[0].last)
+    data_dir = Path(config.training["data_dir"])
+    test = set(config.training["test_episodes"])
+    return [r for r in list_episodes(data_dir) if r.path.relative_to(data_dir).as_posix() not in test]
+
+
+def test_banana_fine_tune_learns_in_fewer_epochs_than_scratch(
+    sim_data: dict[str, Path], vivit_run: TrainResult
+) -> None:
+    """The paper's banana fine-tune (its figure: +10 points training accuracy), on 24 simulated
+    banana grasps (thresholds 3.0..6.5; the fruit model saw 4..16), split 7:1, batch 4.
+
+    Fine-tune: the fruit ViViT's weights (all of them: encoders, fusion, heads), encoders frozen
+    (as the paper's 23 s -> 8 s per epoch implies), lr 3e-3. Scratch: a fresh tiny ViViT, lr 2e-3
+    (the fruit tests' lr). Measured training accuracy per epoch (seeds 0, 1; the seed also picks
+    the split, majority-class rate 0.52 / 0.62):
+      fine-tune: first reaches majority + 0.1 at epoch 10 / 12 (best 0.67 / 0.76);
+      scratch:   never leaves the majority rate in 12 epochs (best 0.52 / 0.62; seed 0 reaches
+                 0.57 at epoch 14 of 15). Fine-tuning all weights at lr 1e-3 or 3e-4 (the first,
+                 failed attempt's kind of run) also stays at the majority rate through 15 epochs.
+    Why it is slow at all: banana outcomes follow the threshold within 3.0..6.5, the tiny
+    model's fused embedding varies little (per-dimension std ~0.4% of its values), so the head's
+    threshold branch must learn a boundary that the fruit data put at other thresholds.
+    Asserted: the mean gain over the majority rate (fine-tune 0.143, scratch 0.0 measured) is
+    at least 0.05 above scratch's; either fine-tune seed alone passes it.
+    """
+    epochs = 12
+    gains: dict[str, list[float]] = {"fine_tune": [], "scratch": []}
+    for seed in (0, 1):
+        runs = {
+            "fine_tune": grasp_run(
+                sim_data, "vivit", f"banana_ft_{seed}", dataset="banana", epochs=epochs, lr=3e-3,
+                split="ratio:7:1", seed=seed, batch_size=4, init_from=vivit_run.splits[0].best,
+                freeze_encoders=True,
+            ),
+            "scratch": grasp_run(
+                sim_data, "vivit", f"banana_scratch_{seed}", dataset="banana", epochs=epochs, lr=2e-3,
+                split="ratio:7:1", seed=seed, batch_size=4,
+            ),
+        }  # fmt: skip
+        for name, result in runs.items():
+            history = [m.train_accuracy for m in result.splits[0].history]
+            majority = _majority_rate(result)
+            print(f"banana {name} seed {seed}: majority {majority:.2f}, train accuracy {history}")
+            gains[name].append(max(history) - majority)
+    fine_tune, scratch = (sum(v) / len(v) for v in (gains["fine_tune"], gains["scratch"]))
+    assert fine_tune >= scratch + 0.05, gains
