@@ -31,7 +31,7 @@ def demo_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 def test_episodes_and_manifest(demo_dir: Path) -> None:
     entries = read_manifest(demo_dir / "episodes")
-    assert len(entries) >= 36
+    assert len(entries) >= 42
     assert {e.object for e in entries} >= {"apple", "lemon", "orange", "plum", "tomato", "kiwi"}
     replayed = sorted((demo_dir / "replay" / "episodes").rglob("*.mcap"))
     assert replayed
@@ -43,9 +43,10 @@ def test_episodes_and_manifest(demo_dir: Path) -> None:
 def test_report_figures_come_from_this_run_and_beat_chance(demo_dir: Path) -> None:
     figures = json.loads((demo_dir / "figures.json").read_text())
     report = (demo_dir / "report.md").read_text()
-    accuracy = figures["replay_outcome_accuracy"]
+    accuracy = figures["test_outcome_accuracy"]  # held-out grasps of the trained fruits
     assert accuracy is not None and accuracy > CHANCE, accuracy
     assert f"{100 * accuracy:.1f}%" in report
+    assert figures["unseen_outcome_accuracy"] is not None
     scored = figures["truth_scored_episodes"]
     assert scored > 0
     for rule in ("paper", "interval", "best_fixed", "best_fixed_per_class"):

@@ -30,6 +30,7 @@ class DemoPlan:
     """How big each step is; `quick` trades accuracy for time."""
 
     fruit_episodes: int
+    unseen_episodes: int
     bag_grasps: int
     preset: str
     epochs: int
@@ -41,9 +42,9 @@ class DemoPlan:
     @classmethod
     def for_mode(cls, quick: bool) -> DemoPlan:
         if quick:
-            return cls(fruit_episodes=36, bag_grasps=2, preset="tiny", epochs=12, lr=3e-3, noise_episodes=2,
+            return cls(fruit_episodes=36, unseen_episodes=6, bag_grasps=2, preset="tiny", epochs=24, lr=3e-3, noise_episodes=2,
                        noise_repeats=3, attention_episodes=1)  # fmt: skip
-        return cls(fruit_episodes=72, bag_grasps=3, preset="small", epochs=15, lr=1e-3, noise_episodes=6,
+        return cls(fruit_episodes=100, unseen_episodes=12, bag_grasps=3, preset="small", epochs=25, lr=1e-3, noise_episodes=6,
                    noise_repeats=10, attention_episodes=2)  # fmt: skip
 
 
@@ -82,6 +83,7 @@ def run_demo(
     from vtlog.conversion import convert_sources
     from vtlog.decision import parse_thresholds
     from vtlog.evaluate import evaluate_checkpoint
+    from vtlog.models import read_checkpoint_config
     from vtlog.replay import replay_episodes
     from vtlog.replay_report import write_report
     from vtlog.sim import synthesize
@@ -100,50 +102,61 @@ def run_demo(
     started = time.perf_counter()
 
     done = _step(
-        result, f"simulate {plan.fruit_episodes} fruit grasps and a ROS bag of {plan.bag_grasps}", echo
+        result,
+        f"simulate {plan.fruit_episodes} grasps of {', '.join(SEEN)}, {plan.unseen_episodes} of {UNSEEN} "
+        f"and a ROS bag of {plan.bag_grasps}",
+        echo,
     )
-    fruit = synthesize("fruit", sources / "fruit", episodes=plan.fruit_episodes, classes=[*SEEN, UNSEEN], seed=seed,
+    fruit = synthesize("fruit", sources / "fruit", episodes=plan.fruit_episodes, classes=list(SEEN), seed=seed,
                        jobs=jobs, progress=progress)  # fmt: skip
-    bags = synthesize("rosbag", sources / "bags", episodes=plan.bag_grasps, classes=list(SEEN), seed=seed + 1,
+    unseen = synthesize("fruit", sources / UNSEEN, episodes=plan.unseen_episodes, classes=[UNSEEN], seed=seed + 1,
+                        jobs=jobs, progress=progress)  # fmt: skip
+    bags = synthesize("rosbag", sources / "bags", episodes=plan.bag_grasps, classes=list(SEEN), seed=seed + 2,
                       jobs=jobs, progress=progress)  # fmt: skip
     done()
 
     done = _step(result, "convert to episode MCAP files", echo)
-    conversion = convert_sources([fruit.out_dir, bags.out_dir], episodes_dir, jobs=jobs, progress=progress)
+    conversion = convert_sources(
+        [fruit.out_dir, unseen.out_dir, bags.out_dir], episodes_dir, jobs=jobs, progress=progress
+    )
     if not conversion.ok:
         raise VtlogError("conversion failed: " + "; ".join(str(f) for f in conversion.failed))
     done()
 
-    done = _step(
-        result,
-        f"train a {plan.preset} ViViT on {', '.join(SEEN)} ({plan.epochs} epochs; {UNSEEN} held out)",
-        echo,
-    )
+    done = _step(result, f"train a {plan.preset} ViViT on {', '.join(SEEN)} ({plan.epochs} epochs)", echo)
     fruit_episodes = episodes_dir / fruit.out_dir.name
     run_dir = out_dir / "training"
+    cache = out_dir / ".frame-cache"
     trained = train(
         TrainConfig(task="grasp", family="vivit", data_dir=fruit_episodes, run_dir=run_dir, preset=plan.preset,
-                    split=f"holdout:{UNSEEN}", epochs=plan.epochs, lr=plan.lr, batch_size=4, seed=seed, cache_dir=out_dir / ".frame-cache",
+                    split="ratio:3:1", epochs=plan.epochs, lr=plan.lr, batch_size=4, seed=seed, cache_dir=cache,
                     progress=progress, register=False),
         echo=lambda line: echo(f"    {line}"),
     )  # fmt: skip
     split = trained.splits[0]
-    # The last checkpoint: with a handful of validation grasps "best" is chosen by noise, and
-    # the held-out class never took part in choosing it either way.
+    # The last checkpoint: with a handful of validation grasps "best" is chosen by noise; the
+    # held-out grasps were never used to choose anything.
     checkpoint = split.last
-    held_out_score = evaluate_checkpoint(checkpoint, fruit_episodes, cache_dir=out_dir / ".frame-cache")
+    seen_score = evaluate_checkpoint(checkpoint, fruit_episodes, cache_dir=cache)
+    unseen_score = evaluate_checkpoint(
+        checkpoint, episodes_dir / unseen.out_dir.name, split="all", cache_dir=cache
+    )
     result.plots += sorted(run_dir.glob("*.png"))
     done()
 
     done = _step(
-        result, f"replay the safe-force decision on the held-out {UNSEEN} grasps and the bag's grasps", echo
+        result,
+        f"replay the safe-force decision on held-out grasps, the unseen {UNSEEN} and the bag's grasps",
+        echo,
     )
     candidates = parse_thresholds("4:16:1")
-    held_out = sorted((fruit_episodes / UNSEEN).glob("*.mcap"))
+    test_names = read_checkpoint_config(checkpoint).training.get("test_episodes", [])
+    held_out = [fruit_episodes / name for name in test_names]
+    unseen_episodes = sorted((episodes_dir / unseen.out_dir.name).rglob("*.mcap"))
     bag_episodes = sorted((episodes_dir / bags.out_dir.name).rglob("*.mcap"))
     replay_dir = out_dir / "replay"
-    replay = replay_episodes([*held_out, *bag_episodes], model=str(checkpoint), out_dir=replay_dir,
-                             thresholds=candidates, rule="interval", progress=progress)  # fmt: skip
+    replay = replay_episodes([*held_out, *unseen_episodes, *bag_episodes], model=str(checkpoint),
+                             out_dir=replay_dir, thresholds=candidates, rule="interval", progress=progress)  # fmt: skip
     summary = write_report(replay, replay_dir)
     histogram = plot_threshold_histogram(load_chosen_thresholds(replay_dir), replay_dir / "thresholds.png")
     result.plots.append(histogram)
@@ -176,7 +189,13 @@ def run_demo(
     done()
 
     result.figures = _figures(
-        trained, held_out_score.accuracy, summary, replay, noise, time.perf_counter() - started
+        trained,
+        seen_score.accuracy,
+        unseen_score.accuracy,
+        summary,
+        replay,
+        noise,
+        time.perf_counter() - started,
     )
     result.report.write_text(_report_markdown(result, plan, quick))
     (out_dir / "figures.json").write_text(json.dumps(result.figures, indent=2, default=str))
@@ -184,13 +203,21 @@ def run_demo(
 
 
 def _figures(
-    trained: Any, held_out_accuracy: float, summary: Any, replay: Any, noise: Any, wall_s: float
+    trained: Any,
+    seen_accuracy: float,
+    unseen_accuracy: float,
+    summary: Any,
+    replay: Any,
+    noise: Any,
+    wall_s: float,
 ) -> dict[str, Any]:
     split = trained.splits[0]
     overall = summary.overall
     figures: dict[str, Any] = {
-        "held_out_class": UNSEEN,
-        "test_outcome_accuracy": held_out_accuracy,
+        "unseen_class": UNSEEN,
+        "test_outcome_accuracy": seen_accuracy,
+        "unseen_outcome_accuracy": unseen_accuracy,
+        "test_episodes": split.test.samples if split.test else 0,
         "best_validation_accuracy": split.best_val_accuracy,
         "epochs": len(split.history),
         "epoch_seconds": [round(m.seconds, 2) for m in split.history],
@@ -225,8 +252,8 @@ def _report_markdown(result: DemoResult, plan: DemoPlan, quick: bool) -> str:
     lines = [
         "# vtlog demo report",
         "",
-        f"Mode: {'quick' if quick else 'default'} — {plan.fruit_episodes} simulated fruit grasps "
-        f"({', '.join(SEEN)} seen, {UNSEEN} held out) and a ROS bag of {plan.bag_grasps} grasps; "
+        f"Mode: {'quick' if quick else 'default'} — {plan.fruit_episodes} simulated grasps of {', '.join(SEEN)} "
+        f"(a quarter held out), {plan.unseen_episodes} of {UNSEEN} (never trained on) and a ROS bag of {plan.bag_grasps} grasps; "
         f"a {plan.preset} ViViT trained {f['epochs']} epochs. Whole run: {f['wall_seconds']} s. "
         "All figures below were measured in this run.",
         "",
@@ -234,9 +261,10 @@ def _report_markdown(result: DemoResult, plan: DemoPlan, quick: bool) -> str:
         "",
         "| what | accuracy | chance |",
         "|---|---|---|",
-        f"| predicted outcome at the recorded threshold, held-out {UNSEEN} (never trained on; last checkpoint) | {_pct(f['test_outcome_accuracy'])} | 33.3% |",
+        f"| held-out grasps of the seen fruits ({f['test_episodes']}; never trained on) | {_pct(f['test_outcome_accuracy'])} | 33.3% |",
+        f"| grasps of the unseen {UNSEEN} (a class never trained on) | {_pct(f['unseen_outcome_accuracy'])} | 33.3% |",
         f"| best validation accuracy (seen fruits) | {_pct(f['best_validation_accuracy'])} | 33.3% |",
-        f"| replayed episodes ({f['replayed_episodes']}: {UNSEEN} + bag grasps), outcome at the recorded threshold | {_pct(f['replay_outcome_accuracy'])} | 33.3% |",
+        f"| all replayed episodes ({f['replayed_episodes']}: held-out, {UNSEEN}, bag grasps) | {_pct(f['replay_outcome_accuracy'])} | 33.3% |",
         "",
         f"Seconds per training epoch: {', '.join(str(s) for s in f['epoch_seconds'])}.",
         "",

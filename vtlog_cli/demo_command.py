@@ -2,11 +2,16 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import click
 
 from vtlog_cli.errors import reported_errors
+
+
+def _pct(value: float | None) -> str:
+    return "–" if value is None or math.isnan(value) else f"{100 * value:.1f}%"
 
 
 @click.command()
@@ -40,14 +45,15 @@ def demo(out_dir: Path, quick: bool, seed: int, jobs: int, force: bool, no_progr
     click.echo("")
     click.echo(f"report: {result.report}")
     click.echo(
-        f"  held-out kiwi outcome accuracy {100 * (f['test_outcome_accuracy'] or 0):.1f}% (chance 33.3%)"
+        f"  outcome accuracy: held-out grasps {_pct(f['test_outcome_accuracy'])}, "
+        f"unseen {f['unseen_class']} {_pct(f['unseen_outcome_accuracy'])} (chance 33.3%)"
     )
     if f.get("success"):
         s = f["success"]
         click.echo(
-            f"  grasp success vs truth (safe / grasps made): paper rule {100 * s['paper']['grasp_success']:.1f}%, "
-            f"interval rule {100 * s['interval']['grasp_success']:.1f}% ({s['interval']['none']} declined), "
-            f"best fixed threshold {100 * s['best_fixed']['grasp_success']:.1f}%"
+            f"  grasp success vs truth (safe / grasps made): paper rule {_pct(s['paper']['grasp_success'])}, "
+            f"interval rule {_pct(s['interval']['grasp_success'])} ({s['interval']['none']} declined), "
+            f"best fixed threshold {_pct(s['best_fixed']['grasp_success'])}"
         )
     click.echo(f"episodes: {result.episodes_dir}")
     click.echo(f"plots:    {', '.join(str(p) for p in result.plots)}")
