@@ -115,3 +115,16 @@ def test_a_folder_without_replay_output_is_a_clear_error(tmp_path: Path) -> None
         load_chosen_thresholds(tmp_path)
     outcome = CliRunner().invoke(cli, ["plot", "thresholds", str(tmp_path)])
     assert outcome.exit_code == 1 and "vtlog replay" in outcome.output
+
+
+def test_averaged_thresholds_count_for_their_nearest_candidate(tmp_path: Path) -> None:
+    from vtlog.viz.threshold_histogram import ChosenThresholds
+
+    # The paper rule averages candidates and the interval rule takes a weighted centre: 8.5 or
+    # 7.48 are not candidates, yet each must land in a bar.
+    chosen = ChosenThresholds(
+        tmp_path, "interval", "", [7.0, 8.0, 9.0], {"kiwi": [7.48, 8.5, 8.49, None, 12.0]}
+    )
+    counts, declined = chosen.counts("kiwi")
+    assert counts == [1, 2, 1]  # 7.48 -> 7; 8.5 (a tie, the lower) and 8.49 -> 8; 12 -> 9
+    assert declined == 1

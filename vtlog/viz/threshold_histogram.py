@@ -37,10 +37,14 @@ class ChosenThresholds:
         return sum(len(chosen) for chosen in self.by_class.values())
 
     def counts(self, object_class: str) -> tuple[list[int], int]:
-        """Times each candidate was chosen for a class, and the number of no-decisions."""
+        """Times each candidate was chosen for a class (a rule's averaged or weighted value counts
+        for its nearest candidate), and the number of no-decisions."""
         chosen = self.by_class[object_class]
-        tally = Counter(round(c, 6) for c in chosen if c is not None)
-        return [tally.get(round(t, 6), 0) for t in self.candidates], sum(c is None for c in chosen)
+        tally: Counter[int] = Counter()
+        for value in chosen:
+            if value is not None:
+                tally[min(range(len(self.candidates)), key=lambda i: abs(self.candidates[i] - value))] += 1
+        return [tally.get(i, 0) for i in range(len(self.candidates))], sum(c is None for c in chosen)
 
 
 def _threshold(value: Any) -> float | None:
@@ -137,7 +141,7 @@ def plot_threshold_histogram(chosen: ChosenThresholds, output: Path, *, dpi: int
         mean = f", mean {sum(made) / len(made):.1f} px" if made else ""
         ax.set_title(f"{object_class} (n={total}{mean})", fontsize=11)
         ax.set_xticks(positions, labels, fontsize=8, rotation=0 if len(labels) <= 16 else 90)
-        ax.set_xlabel("chosen force threshold (px of max depth)", fontsize=9)
+        ax.set_xlabel("chosen force threshold, nearest candidate (px of max depth)", fontsize=9)
         ax.set_ylim(0, highest * 1.18 + 0.5)
         ax.grid(axis="y", alpha=0.3)
         ax.set_axisbelow(True)
