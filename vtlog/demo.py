@@ -75,7 +75,7 @@ def _step(result: DemoResult, name: str, echo: Callable[[str], None]) -> Callabl
 
 def run_demo(
     out_dir: Path, *, quick: bool = False, seed: int = 0, jobs: int = 2, force: bool = False,
-    echo: Callable[[str], None] = print, progress: bool = True,
+    keep_sources: bool = False, echo: Callable[[str], None] = print, progress: bool = True,
 ) -> DemoResult:  # fmt: skip
     """Run the whole demo into `out_dir` (refused if it exists and is not empty, unless `force`)."""
     from vtlog.analysis.attention import run_attention_analysis
@@ -121,6 +121,11 @@ def run_demo(
     )
     if not conversion.ok:
         raise VtlogError("conversion failed: " + "; ".join(str(f) for f in conversion.failed))
+    if not keep_sources:
+        # The episodes hold every source byte (`vtlog export` rebuilds the folders), so the
+        # simulated sources would only double the disk use; keep their truth sidecars.
+        for report in (fruit, unseen, bags):
+            _prune_to_truth(report.out_dir)
     done()
 
     done = _step(result, f"train a {plan.preset} ViViT on {', '.join(SEEN)} ({plan.epochs} epochs)", echo)
@@ -200,6 +205,19 @@ def run_demo(
     result.report.write_text(_report_markdown(result, plan, quick))
     (out_dir / "figures.json").write_text(json.dumps(result.figures, indent=2, default=str))
     return result
+
+
+def _prune_to_truth(source_dir: Path) -> None:
+    """Remove a simulated source folder's images and bags, keeping vtlog_truth.json (+ arrays)."""
+    from vtlog.sim import TRUTH_ARRAYS, TRUTH_FILE
+
+    for child in source_dir.iterdir():
+        if child.name in (TRUTH_FILE, TRUTH_ARRAYS):
+            continue
+        if child.is_dir():
+            shutil.rmtree(child)
+        else:
+            child.unlink()
 
 
 def _figures(
@@ -311,7 +329,9 @@ def _report_markdown(result: DemoResult, plan: DemoPlan, quick: bool) -> str:
         "",
         "## Files",
         "",
-        f"- episodes: `{result.episodes_dir}` (one MCAP per grasp; manifest `{result.episodes_dir / 'manifest.jsonl'}`)",
+        f"- episodes: `{result.episodes_dir}` (one MCAP per grasp; manifest `{result.episodes_dir / 'manifest.jsonl'}`); "
+        f"the simulated sources in `{out / 'sources'}` keep only their truth sidecars unless `--keep-sources` "
+        "(`vtlog export` rebuilds their images byte for byte from the episodes)",
         f"- replay: `{out / 'replay' / 'report.md'}`, decisions with `/replay/decision` in `{out / 'replay' / 'episodes'}`",
         f"- plots: {', '.join(f'`{p.relative_to(out)}`' for p in result.plots)}",
         f"- Rerun recording: `{result.recording}`"

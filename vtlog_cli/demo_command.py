@@ -32,14 +32,28 @@ def _pct(value: float | None) -> str:
     "--jobs", type=int, default=2, show_default=True, help="Worker processes for simulation and conversion."
 )
 @click.option("--force", is_flag=True, help="Replace OUTPUT if it is not empty.")
+@click.option(
+    "--keep-sources",
+    is_flag=True,
+    help="Keep the simulated source folders (by default only their truth is kept: the episodes hold every source byte).",
+)
 @click.option("--no-progress", is_flag=True, help="No progress bars.")
-def demo(out_dir: Path, quick: bool, seed: int, jobs: int, force: bool, no_progress: bool) -> None:
+def demo(
+    out_dir: Path, quick: bool, seed: int, jobs: int, force: bool, keep_sources: bool, no_progress: bool
+) -> None:
     """Simulate, convert, train, replay, test noise, roll out attention, and report."""
     from vtlog.demo import run_demo
 
     with reported_errors():
         result = run_demo(
-            out_dir, quick=quick, seed=seed, jobs=jobs, force=force, echo=click.echo, progress=not no_progress
+            out_dir,
+            quick=quick,
+            seed=seed,
+            jobs=jobs,
+            force=force,
+            keep_sources=keep_sources,
+            echo=click.echo,
+            progress=not no_progress,
         )
     f = result.figures
     click.echo("")
