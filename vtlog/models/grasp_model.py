@@ -27,6 +27,18 @@ from vtlog.models.presets import (
 )
 
 
+def pinch_and_slide(modality: str, name: str, pinch: Tensor | None, slide: Tensor | None) -> Tensor:
+    """Pinch and slide frames of one modality stacked on the batch axis: both share the
+    modality's encoder, so one call on the larger batch embeds the two."""
+    if pinch is None or slide is None:
+        raise ModelInputError(f"a {modality} model needs the pinch and slide {name} sequences")
+    if pinch.shape != slide.shape:
+        raise ModelInputError(
+            f"pinch and slide {name} sequences differ in shape: {tuple(pinch.shape)} vs {tuple(slide.shape)}"
+        )
+    return torch.cat([pinch, slide], dim=0)
+
+
 class GraspOutcomeModel(nn.Module):
     """Four image sequences and a force threshold -> logits over (slip, safe, damage)."""
 
@@ -70,17 +82,8 @@ class GraspOutcomeModel(nn.Module):
         ):
             if encoder is None:
                 continue
-            if p is None or s is None:
-                raise ModelInputError(
-                    f"a {self.spec.modality} model needs the pinch and slide {name} sequences"
-                )
-            if p.shape != s.shape:
-                raise ModelInputError(
-                    f"pinch and slide {name} sequences differ in shape: {tuple(p.shape)} vs {tuple(s.shape)}"
-                )
-            b = p.shape[0]
-            # One encoder call on pinch and slide together: same weights, one larger batch.
-            both = torch.cat([p, s], dim=0)
+            both = pinch_and_slide(self.spec.modality, name, p, s)
+            b = both.shape[0] // 2
             if return_attention:
                 emb, maps = encoder.forward_with_attention(both)
                 attention[f"pinch_{name}"] = [_split_attention(m, 0, b) for m in maps]

@@ -28,7 +28,7 @@ from torch import Tensor, nn
 
 from vtlog.models.attention import PIXEL_SCALE, SequenceEncoder, check_frames
 from vtlog.models.errors import ModelInputError
-from vtlog.models.grasp_model import GraspOutcomeModel
+from vtlog.models.grasp_model import GraspOutcomeModel, pinch_and_slide
 from vtlog.models.vivit import FactorisedBlock, ViViTEncoder
 
 Precision = Literal["fp32", "bf16"]
@@ -198,17 +198,9 @@ class InferenceModel:
             ):
                 if encoder is None:
                     continue
-                if p is None or s is None:
-                    raise ModelInputError(
-                        f"a {self.model.spec.modality} model needs the pinch and slide {name} sequences"
-                    )
-                if p.shape != s.shape:
-                    raise ModelInputError(
-                        f"pinch and slide {name} sequences differ in shape: {tuple(p.shape)} vs {tuple(s.shape)}"
-                    )
-                b = p.shape[0]
-                # Pinch and slide share the encoder: one call on both.
-                emb = encoder(torch.cat([p, s], dim=0))
+                both = pinch_and_slide(self.model.spec.modality, name, p, s)
+                b = both.shape[0] // 2
+                emb = encoder(both)
                 pinch.append(emb[:b])
                 slide.append(emb[b:])
             return self.model.head.fuse(pinch + slide)
