@@ -15,8 +15,10 @@ from vtlog.sim.bench import run_synth_benchmark
 @click.option("--seed", default=0, show_default=True)
 @click.option("--repeats", default=3, show_default=True, type=click.IntRange(min=1), help="Interleaved runs.")
 def bench_synth(kind: str, episodes: int, jobs: int, seed: int, repeats: int) -> None:
-    """Time encoding pre-rendered frames vs the full synth; print both and the ratio."""
-    click.echo("vtlog bench synth: (a) encode+write pre-rendered frames, (b) full synth, same pool")
+    """Time encoding pre-rendered frames and depth maps vs the full synth; print both and the ratio."""
+    click.echo(
+        "vtlog bench synth: (a) encode+write pre-rendered frames and depth maps, (b) full synth, same pool"
+    )
     try:
         result = run_synth_benchmark(kind=kind, episodes=episodes, jobs=jobs, seed=seed, repeats=repeats)
     except VtlogError as exc:

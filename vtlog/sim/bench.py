@@ -1,7 +1,8 @@
 """`vtlog bench synth`: the cost of rendering measured against the image-encoding floor.
 
-(a) **floor**: encode and write pre-rendered frames of the same count, sizes and formats as
-the dataset (frames of two simulated episodes, cycled), in the same process pool;
+(a) **floor**: encode and write what the dataset holds, pre-rendered: frames of the same
+count, sizes and formats as the dataset, and each episode's truth depth maps as the writers
+store them (those of two simulated episodes, cycled), in the same process pool;
 (b) **synth**: the full `synthesize` run. The ratio b / a is the rendering overhead
 (target: at most 1.5 with two workers).
 """
@@ -20,14 +21,17 @@ import numpy as np
 import numpy.typing as npt
 
 from vtlog.sim import fruit_writer, slip_writer
-from vtlog.sim.common import write_image
+from vtlog.sim.common import single_threaded_opencv, write_image
 from vtlog.sim.grasp import Scene, lift_window_states
 from vtlog.sim.objects import SimulatorError
 from vtlog.sim.synth import DEFAULT_CLASSES, synthesize
+from vtlog.sim.truth import write_npz
 
 Frames = list[tuple[str, npt.NDArray[np.uint8]]]
-_FRAMES: list[Frames] = []
-"""Pre-rendered (suffix-tagged) frames per sample episode; inherited by forked workers."""
+DepthMaps = dict[str, npt.NDArray[np.float16]]
+_FRAMES: list[tuple[Frames, DepthMaps]] = []
+"""Pre-rendered (suffix-tagged) frames and truth depth maps per sample episode; inherited by
+forked workers."""
 
 
 @dataclass(frozen=True)
@@ -51,15 +55,15 @@ class SynthBenchResult:
         rows = [
             f"kind {self.kind}, {self.episodes} episodes, {self.frames} image files, {self.jobs} workers, "
             f"median of {self.repeats} interleaved runs",
-            f"(a) encode+write pre-rendered frames: {self.floor_s:8.2f} s",
-            f"(b) full synth (render+encode+write): {self.synth_s:8.2f} s",
+            f"(a) encode+write pre-rendered frames and depth maps: {self.floor_s:8.2f} s",
+            f"(b) full synth (render+encode+write):                 {self.synth_s:8.2f} s",
             f"ratio b/a: {self.ratio:.2f} (rendering adds {100 * (self.ratio - 1):.0f}%; target <= 50%)",
         ]
         return "\n".join(rows)
 
 
-def _sample_frames(kind: str, seed: int) -> list[Frames]:
-    samples: list[Frames] = []
+def _sample_frames(kind: str, seed: int) -> list[tuple[Frames, DepthMaps]]:
+    samples: list[tuple[Frames, DepthMaps]] = []
     classes = list(DEFAULT_CLASSES[kind])
     if kind == "fruit":
         for job in fruit_writer.plan(classes, 2, seed):
@@ -67,7 +71,8 @@ def _sample_frames(kind: str, seed: int) -> list[Frames]:
             frames: Frames = []
             for action in (pinch, slide):
                 frames += [(".png", im) for im in action.camera] + [(".png", im) for im in action.gelsight]
-            samples.append(frames)
+            depth = {f"{a.name}_depth": a.depth_maps.astype(np.float16) for a in (pinch, slide)}
+            samples.append((frames, depth))
     elif kind == "slip":
         for slip_job in slip_writer.plan(classes, 2, seed):
             rng = np.random.default_rng(seed)
@@ -78,7 +83,8 @@ def _sample_frames(kind: str, seed: int) -> list[Frames]:
             for cam, gel in zip(action.camera, action.gelsight, strict=True):
                 gel_big, lab_big = slip_writer.gelsight_streams(gel)
                 frames += [(".jpg", cam), (".jpg", gel_big), (".jpg", lab_big)]
-            samples.append(frames)
+            # Frame axis innermost, as slip_writer stores it.
+            samples.append((frames, {"lift_depth": np.asfortranarray(action.depth_maps.astype(np.float16))}))
     else:
         raise SimulatorError(f"bench synth supports kinds fruit and slip, not {kind!r}")
     return samples
@@ -88,9 +94,10 @@ def _encode_episode(args: tuple[int, str]) -> int:
     index, root = args
     folder = Path(root) / f"episode_{index:05d}"
     folder.mkdir(parents=True, exist_ok=True)
-    frames = _FRAMES[index % len(_FRAMES)]
+    frames, depth_maps = _FRAMES[index % len(_FRAMES)]
     for i, (suffix, image) in enumerate(frames):
         write_image(folder / f"frame_{i:04d}{suffix}", image)
+    write_npz(folder / "truth.npz", depth_maps)
     return len(frames)
 
 
@@ -111,7 +118,7 @@ def run_synth_benchmark(
         context = multiprocessing.get_context("fork")
         for rep in range(repeats):
             started = time.perf_counter()
-            with ProcessPoolExecutor(max_workers=jobs, mp_context=context) as pool:
+            with single_threaded_opencv(), ProcessPoolExecutor(max_workers=jobs, mp_context=context) as pool:
                 tasks = [(i, str(work / f"floor{rep}")) for i in range(episodes)]
                 counts = list(pool.map(_encode_episode, tasks))
             floors.append(time.perf_counter() - started)

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass
+from statistics import NormalDist
 from typing import Literal
 
 import cv2
@@ -64,13 +65,14 @@ class CameraRenderer:
         # The setup (backdrop, noise) belongs to a session, the sprite to the object: both are
         # cached per process, keyed by seeds, so reuse never changes a pixel.
         setup = int(rng.integers(0, 2**31 - 1)) if setup_seed is None else setup_seed
-        self._background, self._noise = _camera_setup(backdrop, setup)
+        self._noisy_backdrops, self._noise = _camera_setup(backdrop, setup)
         self._sprite, self._mask, self._relief = _sprite(instance)
         self._squeezed: tuple[tuple[int, int], ByteImage, ByteImage] | None = None
         jitter = instance.placement_jitter_mm
         self._centre = (WIDTH / 2 + jitter[0] * PX_PER_MM, HEIGHT * 0.5 + jitter[1] * PX_PER_MM)
         self._rng = rng
         self._finger_colour = (95, 96, 102) if backdrop == "dark" else (38, 36, 36)
+        self._finger_edge = tuple(c + 40 for c in self._finger_colour)
         self._finger_y = self._centre[1] + float(rng.normal(0.0, 4.0))
 
     def _object_rect(self, frame: CameraFrame) -> tuple[int, int, int, int, int]:
@@ -127,12 +129,13 @@ class CameraRenderer:
     def render(self, frame: CameraFrame, out: ByteImage | None = None) -> ByteImage:
         """One BGR 640x480 frame (into ``out``, a reused 480x640x3 buffer, if given)."""
         k = int(self._rng.integers(0, 2))
-        # Adding the noise makes the frame's copy of the backdrop (one pass instead of two).
+        # The frame starts as a copy of the backdrop with noise k already added (precomputed
+        # per session: a memcpy instead of a saturating add over 640x480x3).
         if out is None:
-            img = np.asarray(cv2.add(self._background, self._noise[k]), np.uint8)
+            img = self._noisy_backdrops[k].copy()
         else:
             img = out
-            cv2.add(self._background, self._noise[k], dst=img)
+            np.copyto(img, self._noisy_backdrops[k])
         x0, y0, width, height, sw = self._object_rect(frame)
         if width != sw or height != self._mask.shape[0]:
             # The squeezed sprite is kept for the next frame: within a hold the squeeze is constant.
@@ -153,7 +156,7 @@ class CameraRenderer:
         pad_h = 30.0 * PX_PER_MM
         for poly, is_gel in self._finger_polygons(frame):
             cv2.fillConvexPoly(img, poly, self._finger_colour, cv2.LINE_AA)
-            cv2.polylines(img, [poly], True, tuple(c + 40 for c in self._finger_colour), 1, cv2.LINE_AA)
+            cv2.polylines(img, [poly], True, self._finger_edge, 1, cv2.LINE_AA)
             side = -1 if is_gel else 1
             inner = self._centre[0] + side * half
             pad = (round(inner + side * 5.0 * PX_PER_MM), round(fy - pad_h / 2))
@@ -182,25 +185,29 @@ class CameraRenderer:
 
 
 def _make_background(backdrop: Backdrop, rng: np.random.Generator) -> ByteImage:
-    ys, xs = np.mgrid[0:HEIGHT, 0:WIDTH].astype(np.float32)
-    u = xs / WIDTH - 0.5
-    v = ys / HEIGHT - 0.5
+    # Separable shading (x and y terms broadcast), colour planes merged once: a session's
+    # backdrop is set up in each worker, so this is kept cheap.
+    u = (np.arange(WIDTH, dtype=np.float32) / WIDTH - 0.5)[None, :]
+    v = (np.arange(HEIGHT, dtype=np.float32) / HEIGHT - 0.5)[:, None]
     if backdrop == "dark":
         tone = 26.0 + float(rng.normal(0.0, 3.0))
         base = tone * (1.0 - 0.6 * (u**2 + v**2)) + 6.0 * v
-        img = np.repeat(base[..., None], 3, axis=2)
-        img[..., 0] += 4.0  # a cool studio tint
-        table = ys > HEIGHT * (0.82 + 0.02 * float(rng.normal()))
-        img[table] = img[table] * 0.6 + np.array([60.0, 66.0, 72.0], np.float32) * 0.4
+        offsets = (4.0, 0.0, 0.0)  # a cool studio tint
     else:
         tone = 222.0 + float(rng.normal(0.0, 4.0))
         base = tone - 30.0 * (u + 0.5) * (v + 0.5) - 25.0 * (u**2 + v**2)
-        img = np.repeat(base[..., None], 3, axis=2)
-        img[..., 2] -= 6.0
+        offsets = (0.0, 0.0, -6.0)
+    table_start = HEIGHT * (0.82 + 0.02 * float(rng.normal())) if backdrop == "dark" else None
     # Backdrop grain is low-frequency: draw it at quarter size and upscale.
     grain = cv2.resize(surface_texture("smooth", (HEIGHT // 4, WIDTH // 4), 0.25, rng), (WIDTH, HEIGHT))
-    img += 2.0 * grain[..., None]
-    return np.asarray(np.clip(img, 0, 255), np.uint8)
+    base = np.asarray(base + 2.0 * grain, np.float32)
+    planes = [base + np.float32(offset) for offset in offsets]
+    if table_start is not None:
+        table = slice(int(np.floor(table_start)) + 1, HEIGHT)
+        for plane, colour in zip(planes, (60.0, 66.0, 72.0), strict=True):
+            plane[table] = plane[table] * 0.6 + np.float32(0.4 * colour)
+    # Saturating, rounding conversions per plane, merged as bytes (cheaper than float BGR).
+    return np.asarray(cv2.merge([cv2.convertScaleAbs(np.maximum(plane, 0.0)) for plane in planes]), np.uint8)
 
 
 def _make_sprite(inst: ObjectInstance) -> tuple[ByteImage, ByteImage, FloatImage]:
@@ -263,15 +270,31 @@ def _make_sprite(inst: ObjectInstance) -> tuple[ByteImage, ByteImage, FloatImage
     return np.clip(img, 0, 255).astype(np.uint8), mask, relief
 
 
+def _noise_luts(sigma: float) -> tuple[ByteImage, ByteImage]:
+    quantiles = np.array([NormalDist(0.0, sigma).inv_cdf((k + 0.5) / 256) for k in range(256)])
+    positive = np.clip(quantiles, 0, 255).astype(np.uint8)
+    negative = np.clip(-quantiles, 0, 255).astype(np.uint8)
+    return positive.reshape(1, 256), negative.reshape(1, 256)
+
+
+_NOISE_POSITIVE_LUT, _NOISE_NEGATIVE_LUT = _noise_luts(1.3)
+
+
 @functools.lru_cache(maxsize=8)
-def _camera_setup(backdrop: Backdrop, setup: int) -> tuple[ByteImage, tuple[ByteImage, ByteImage]]:
+def _camera_setup(
+    backdrop: Backdrop, setup: int
+) -> tuple[tuple[ByteImage, ByteImage], tuple[ByteImage, ByteImage]]:
+    """The backdrop plus noise field k (k = 0, 1), and the noise fields (positive, negative)."""
     rng = np.random.default_rng(setup)
     background = _make_background(backdrop, rng)
-    # One noise field per session; odd frames use its negation (cheap, still flickers).
-    noise = rng.standard_normal((HEIGHT, WIDTH, 3), dtype=np.float32) * 1.3
-    pos = np.asarray(np.clip(noise, 0, 255), np.uint8)
-    neg = np.asarray(np.clip(-noise, 0, 255), np.uint8)
-    return background, (pos, neg)
+    # One noise field per session, N(0, 1.3) truncated to whole grey levels, split into its
+    # positive and negative parts; odd frames use its negation (cheap, still flickers).
+    # Drawn as uniform bytes mapped through the normal quantiles: 10x cheaper than normals.
+    uniform = rng.integers(0, 256, (HEIGHT, WIDTH, 3), dtype=np.uint8)
+    pos = np.asarray(cv2.LUT(uniform, _NOISE_POSITIVE_LUT), np.uint8)
+    neg = np.asarray(cv2.LUT(uniform, _NOISE_NEGATIVE_LUT), np.uint8)
+    noisy = (np.asarray(cv2.add(background, pos), np.uint8), np.asarray(cv2.add(background, neg), np.uint8))
+    return noisy, (pos, neg)
 
 
 @functools.lru_cache(maxsize=16)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -12,7 +14,23 @@ import numpy.typing as npt
 
 from vtlog.sim.objects import SimulatorError
 
-JPEG_QUALITY = 90
+JPEG_QUALITY = 95
+"""As the real Li et al. frames: their quantisation tables are the IJG tables at quality 95
+(luma 2, 1, 1, 2, 2, 4, 5, 6, ...), 4:2:0 chroma subsampling (OpenCV's default too)."""
+
+
+@contextlib.contextmanager
+def single_threaded_opencv() -> Iterator[None]:
+    """OpenCV single-threaded while a pool of worker processes runs. Each worker already owns
+    a core; OpenCV's own thread pool on top oversubscribes them (measured: a camera frame
+    0.4 ms -> 0.9 ms). Set in the parent before the fork: calling cv2.setNumThreads in a
+    forked child whose parent had used the OpenCV pool deadlocks."""
+    previous = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    try:
+        yield
+    finally:
+        cv2.setNumThreads(previous)
 
 
 def stream_rng(seed: int, *keys: int) -> np.random.Generator:

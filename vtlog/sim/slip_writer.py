@@ -16,6 +16,7 @@ the real files. Truth keys: ``"objectNNN/<width_id>"``.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -28,7 +29,7 @@ import numpy.typing as npt
 from vtlog.sim.common import JobResult, stream_rng, write_image
 from vtlog.sim.grasp import LIFT_FRAMES, LIFT_KEY_OFFSET, Scene, lift_window_states
 from vtlog.sim.objects import PX_PER_MM_GEL, ObjectInstance, draw_instance, object_class
-from vtlog.sim.truth import TRUTH_ARRAYS, write_npz
+from vtlog.sim.truth import TRUTH_ARRAYS, nonzero_box, write_npz
 
 KIND_KEY = 2
 SLIP_GEL_RENDER = (200, 150)
@@ -75,20 +76,29 @@ class SlipJob:
         return 0 if float(self.instance.gel_depth_px(self.closure_mm)) < self.instance.slip_limit else 1
 
 
-def gelsight_streams(
-    gel: npt.NDArray[np.uint8],
-    out: tuple[npt.NDArray[np.uint8], npt.NDArray[np.uint8]] | None = None,
-) -> tuple[npt.NDArray[np.uint8], npt.NDArray[np.uint8]]:
-    """The 640x480 GelSight frame and its BGR->Lab version (converted before the smooth
-    upscale, which is 10x cheaper and equal to converting after it up to rounding).
-    ``out``: two 480x640x3 buffers to upscale into (reused frame after frame)."""
+def upscale(image: npt.NDArray[np.uint8], out: npt.NDArray[np.uint8] | None = None) -> npt.NDArray[np.uint8]:
+    """A 200x150 GelSight frame (or its Lab version) smoothly upscaled to 640x480 (into ``out``)."""
     if out is None:
-        out = (np.empty((*SLIP_FRAME[::-1], 3), np.uint8), np.empty((*SLIP_FRAME[::-1], 3), np.uint8))
-    big, lab_big = out
-    lab = cv2.cvtColor(gel, cv2.COLOR_BGR2Lab)
-    cv2.resize(gel, SLIP_FRAME, dst=big, interpolation=cv2.INTER_LINEAR)
-    cv2.resize(lab, SLIP_FRAME, dst=lab_big, interpolation=cv2.INTER_LINEAR)
-    return big, lab_big
+        out = np.empty((*SLIP_FRAME[::-1], 3), np.uint8)
+    cv2.resize(image, SLIP_FRAME, dst=out, interpolation=cv2.INTER_LINEAR)
+    return out
+
+
+def gelsight_streams(gel: npt.NDArray[np.uint8]) -> tuple[npt.NDArray[np.uint8], npt.NDArray[np.uint8]]:
+    """The 640x480 GelSight frame and its BGR->Lab version (converted before the smooth
+    upscale, which is 10x cheaper and equal to converting after it up to rounding)."""
+    return upscale(gel), upscale(np.asarray(cv2.cvtColor(gel, cv2.COLOR_BGR2Lab), np.uint8))
+
+
+@functools.lru_cache(maxsize=1)
+def _camera_buffers(count: int) -> npt.NDArray[np.uint8]:
+    """The 640x480 camera frames of one grasp, one buffer kept per process."""
+    return np.zeros((count, SLIP_FRAME[1], SLIP_FRAME[0], 3), np.uint8)
+
+
+@functools.lru_cache(maxsize=1)
+def _upscale_buffer() -> npt.NDArray[np.uint8]:
+    return np.zeros((SLIP_FRAME[1], SLIP_FRAME[0], 3), np.uint8)
 
 
 def plan(classes: list[str], episodes: int, seed: int) -> list[SlipJob]:
@@ -144,27 +154,39 @@ def run(job: SlipJob, root: Path) -> JobResult:
     folder.mkdir(parents=True, exist_ok=True)
     frames = list(range(job.key - LIFT_KEY_OFFSET, job.key - LIFT_KEY_OFFSET + LIFT_FRAMES))
     stem = f"imgw{job.width_id}{job.session}"
-    # Frame by frame (as Scene.render, camera then GelSight, so the same RNG draws), each
-    # written at once from reused 640x480 buffers: no list of full frames, no fresh pages.
-    shape = (SLIP_FRAME[1], SLIP_FRAME[0], 3)
-    cam_buf = np.empty(shape, np.uint8)
-    big_bufs = (np.empty(shape, np.uint8), np.empty(shape, np.uint8))
-    maps: list[npt.NDArray[np.float32]] = []
-    for frame, state in zip(frames, states, strict=True):
-        cam = scene.camera.render(state.camera, out=cam_buf)
+    # All camera frames are rendered first (into this worker's reused 640x480 buffers: no
+    # fresh pages), the GelSight ones at 200x150 with their Lab version; then everything is
+    # encoded in one tight loop, each GelSight frame upscaled just before its encoding into
+    # one buffer that stays in cache. Interleaving full rendering with encoding cost ~25%
+    # more: each evicts the other's working set.
+    cams = _camera_buffers(len(frames))
+    small: list[tuple[npt.NDArray[np.uint8], npt.NDArray[np.uint8]]] = []
+    depth_maps: list[npt.NDArray[np.float32]] = []
+    for index, state in enumerate(states):
+        # Camera then GelSight per frame, as Scene.render, so the same RNG draws.
+        scene.camera.render(state.camera, out=cams[index])
         gel, depth = scene.gelsight.render(state.tactile)
-        maps.append(depth)
-        gel_big, lab_big = gelsight_streams(gel, big_bufs)
-        write_image(folder / f"external_{stem}{frame:08d}.jpg", cam)
-        write_image(folder / f"gelsight_{stem}{frame:08d}.jpg", gel_big)
-        write_image(folder / f"gelsight_lab_{stem}{frame:08d}.jpg", lab_big)
-    depth_maps = np.stack(maps)
-    max_depth = [float(v) for v in depth_maps.reshape(len(maps), -1).max(axis=1)]
+        depth_maps.append(depth)
+        small.append((gel, np.asarray(cv2.cvtColor(gel, cv2.COLOR_BGR2Lab), np.uint8)))
+    big = _upscale_buffer()
+    for index, frame in enumerate(frames):
+        gel, lab = small[index]
+        write_image(folder / f"external_{stem}{frame:08d}.jpg", cams[index])
+        write_image(folder / f"gelsight_{stem}{frame:08d}.jpg", upscale(gel, big))
+        write_image(folder / f"gelsight_lab_{stem}{frame:08d}.jpg", upscale(lab, big))
+    # The truth stack, cropped to where the gel is touched, float16, frame axis innermost
+    # (stored so: the lift's frames repeat much of one another, which deflate then finds in
+    # its window; np.load gives the same (T, H, W) values).
+    gel_w, gel_h = SLIP_GEL_RENDER
+    y0, y1, x0, x1 = nonzero_box(depth_maps)
+    stack = np.empty((x1 - x0, y1 - y0, len(frames)), np.float16)
+    for index, depth in enumerate(depth_maps):
+        stack[:, :, index] = depth[y0:y1, x0:x1].T
+    maxima: dict[int, float] = {}  # a held contact repeats its depth map (the same array)
+    max_depth = [maxima.setdefault(id(depth), float(depth.max())) for depth in depth_maps]
     key = f"{job.object_name}/{job.width_id}"
     arrays = f"{TRUTH_ARRAYS}/{job.object_name}/{job.width_id}.npz"
-    # Stored frame axis innermost (Fortran order; np.load gives the same (T, H, W) values):
-    # the lift's frames repeat much of one another, which deflate then finds in its window.
-    write_npz(root / arrays, {"lift_depth": np.asfortranarray(depth_maps.astype(np.float16))})
+    write_npz(root / arrays, {"lift_depth": stack.T}, boxes={"lift_depth": (y0, x0, gel_h, gel_w)})
     label = job.label
     record: dict[str, Any] = {
         "class": job.instance.class_name,
@@ -180,7 +202,7 @@ def run(job: SlipJob, root: Path) -> JobResult:
         "key_frame": job.key,
         "max_depth": {"lift": max_depth},
         "arrays": arrays,
-        "depth_map_size": [int(depth_maps.shape[2]), int(depth_maps.shape[1])],
+        "depth_map_size": [gel_w, gel_h],
     }
     line = (
         job.object_index,

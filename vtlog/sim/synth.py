@@ -26,7 +26,7 @@ from tqdm import tqdm
 
 from vtlog.errors import OverwriteError
 from vtlog.sim import fruit_writer, rosbag_writer, slip_writer
-from vtlog.sim.common import JobResult
+from vtlog.sim.common import JobResult, single_threaded_opencv
 from vtlog.sim.objects import FRUITS, RIGID, SimulatorError, object_class
 from vtlog.sim.truth import TRUTH_FILE, write_truth
 
@@ -139,10 +139,12 @@ def synthesize(
 def _map(
     worker: Callable[[Any], JobResult], plan: list[Any], jobs: int, progress: bool, kind: str
 ) -> list[JobResult]:
-    bar = tqdm(total=len(plan), disable=not progress, unit="job", desc=f"synth {kind}")
-    try:
+    results: list[JobResult] = []
+    with (
+        single_threaded_opencv(),
+        tqdm(total=len(plan), disable=not progress, unit="job", desc=f"synth {kind}") as bar,
+    ):
         if jobs == 1 or len(plan) == 1:
-            results = []
             for job in plan:
                 results.append(worker(job))
                 bar.update()
@@ -150,13 +152,10 @@ def _map(
         # fork: workers inherit the imported renderers, no re-import per worker.
         context = multiprocessing.get_context("fork")
         with ProcessPoolExecutor(max_workers=jobs, mp_context=context) as pool:
-            results = []
             for result in pool.map(worker, plan, chunksize=1):
                 results.append(result)
                 bar.update()
-            return results
-    finally:
-        bar.close()
+        return results
 
 
 def _count(root: Path) -> tuple[int, int]:

@@ -15,6 +15,7 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import cv2
 import numpy as np
@@ -29,6 +30,8 @@ ByteImage = npt.NDArray[np.uint8]
 CURVATURE_PX_PER_MM = 2.0
 """Contact curvature radius in sensor pixels (at 200 px width) per mm of object curvature."""
 SHADING_GAIN = 85.0
+SMOOTH_DOWNSAMPLE = 4
+"""The smooth indentation field (markers' displacement) is computed at this fraction of the size."""
 
 
 @dataclass(frozen=True)
@@ -69,7 +72,7 @@ class GelSightRenderer:
         # keyed by seeds: a session's grasps share one sensor and reuse never changes a pixel.
         setup = int(rng.integers(0, 2**31 - 1)) if setup_seed is None else setup_seed
         self._background, self._markers, self._noise = _sensor_setup(width, height, setup)
-        self._noise_planes = _noise_planes(width, height, setup)
+        self._noise_frames = _noise_frames(width, height, setup)
         half = 1.6 * self.scale
         self._square = np.array([[-half, -half], [half, -half], [half, half], [-half, half]], np.float32)
         # Printed labels are flat to the touch: the gel sees them as a smooth surface.
@@ -81,6 +84,8 @@ class GelSightRenderer:
         self._profile_q: FloatImage | None = None
         self._planes = tuple(np.ascontiguousarray(self._background[..., c]) for c in range(3))
         self._mask = np.zeros((height, width), np.uint8)
+        self._shading_cache: _Shading | None = None
+        self._marked_cache: tuple[TactileFrame, npt.NDArray[np.int16], FloatImage] | None = None
         self._rng = rng
         radius = CURVATURE_PX_PER_MM * instance.curvature_mm * self.scale
         shape = instance.shape
@@ -138,31 +143,66 @@ class GelSightRenderer:
             depth /= np.float32(self.scale)
         return depth
 
-    def render(self, frame: TactileFrame) -> tuple[ByteImage, FloatImage]:
-        """One BGR frame and its true depth map (px, at the output resolution)."""
+    def _shading(self, frame: TactileFrame) -> _Shading:
+        """The depth map, the shaded elastomer planes and the smooth indentation field of a
+        contact state. They depend only on depth, centre and surface offset, which often hold
+        still for many frames (a held grasp), so the last one is kept."""
+        key = (frame.depth_px, frame.center, frame.surface_offset)
+        if self._shading_cache is not None and self._shading_cache.key == key:
+            return self._shading_cache
         depth = self.depth_map(frame)
-        # Planar float32 (one plane per colour, no strided channel access), merged once as bytes.
+        # Shaded per colour plane (no strided channel access), merged once per contact state.
         bg_b, bg_g, bg_r = self._planes
+        smooth: FloatImage | None = None
         if frame.depth_px > 0.0:
             # Photometric shading from the three LEDs: red light from the left lights slopes
             # facing left (blue the opposite), green from the top; deeper gel is brighter.
             gx = cv2.Sobel(depth, cv2.CV_32F, 1, 0, ksize=3, scale=SHADING_GAIN / 8.0)
             gy = cv2.Sobel(depth, cv2.CV_32F, 0, 1, ksize=3, scale=SHADING_GAIN * 0.9 / 8.0)
             lift = cv2.add(depth, depth)
-            planes = [
-                cv2.add(cv2.subtract(bg_b, gx), lift),
-                cv2.add(cv2.add(bg_g, gy), lift),
-                cv2.add(cv2.add(bg_r, gx), lift),
-            ]
-            smooth = cv2.GaussianBlur(depth, (0, 0), sigmaX=5.0 * self.scale)
+            image = cv2.merge(
+                (
+                    cv2.add(cv2.subtract(bg_b, gx), lift),
+                    cv2.add(cv2.add(bg_g, gy), lift),
+                    cv2.add(cv2.add(bg_r, gx), lift),
+                )
+            )
+            # The gel's large-scale deformation (sigma 5 px), only ever read at the markers:
+            # blurred at quarter resolution, 15x cheaper than at full size, and as smooth.
+            quarter = cv2.resize(
+                depth,
+                (self.width // SMOOTH_DOWNSAMPLE, self.height // SMOOTH_DOWNSAMPLE),
+                interpolation=cv2.INTER_AREA,
+            )
+            smooth = np.asarray(
+                cv2.GaussianBlur(quarter, (0, 0), sigmaX=5.0 * self.scale / SMOOTH_DOWNSAMPLE), np.float32
+            )
         else:
-            planes = [bg_b.copy(), bg_g.copy(), bg_r.copy()]
-            smooth = None
+            image = self._background
+        self._shading_cache = _Shading(key, depth, np.asarray(image, np.float32), smooth)
+        return self._shading_cache
+
+    def render(self, frame: TactileFrame) -> tuple[ByteImage, FloatImage]:
+        """One BGR frame and its true depth map (px, at the output resolution)."""
+        marked, depth = self._marked(frame)
+        noise = self._noise_frames[int(self._rng.integers(0, len(self._noise_frames)))]
+        # Noise, saturation and the byte conversion in one pass, in whole grey levels (int16:
+        # half the memory traffic of float32, and this runs on every frame).
+        return np.asarray(cv2.add(marked, noise, dtype=cv2.CV_8U), np.uint8), depth
+
+    def _marked(self, frame: TactileFrame) -> tuple[npt.NDArray[np.int16], FloatImage]:
+        """The noiseless frame (BGR grey levels as int16, markers drawn) and the depth map of a contact
+        state. A held grasp repeats its state frame after frame, so the last one is kept."""
+        if self._marked_cache is not None and self._marked_cache[0] == frame:
+            return self._marked_cache[1], self._marked_cache[2]
+        shading = self._shading(frame)
+        smooth = shading.smooth
         markers = self._markers
         if smooth is not None:
-            xi = np.clip(markers[:, 0].astype(np.int32), 1, self.width - 2)
-            yi = np.clip(markers[:, 1].astype(np.int32), 1, self.height - 2)
-            level = smooth[yi, xi] / max(frame.depth_px, 1e-3)
+            level, sgx, sgy = _sample_with_gradient(
+                smooth, (markers - 0.5 * (SMOOTH_DOWNSAMPLE - 1)) / SMOOTH_DOWNSAMPLE
+            )
+            level /= max(frame.depth_px, 1e-3)
             # Stuck contact moves as a whole; where it slips, the traction (hence the gel's
             # shear) follows the local pressure, so the rim relaxes first (partial slip).
             stuck = np.clip(4.0 * level, 0.0, 1.0)
@@ -171,11 +211,9 @@ class GelSightRenderer:
                 level > 0.02, (1.0 - frame.slip_ratio) * stuck + frame.slip_ratio * slipping, 0.0
             )
             shear = np.array(frame.shear, np.float32) * self.scale
-            # Central differences at the markers only: the smooth field's gradient elsewhere is unused.
-            sgx = 0.5 * (smooth[yi, xi + 1] - smooth[yi, xi - 1])
-            sgy = 0.5 * (smooth[yi + 1, xi] - smooth[yi - 1, xi])
-            # Indentation pushes the gel surface (and its markers) outward from the contact.
-            push = -2.5 * self.scale * np.stack([sgx, sgy], axis=1)
+            # Indentation pushes the gel surface (and its markers) outward from the contact
+            # (the gradient per full-resolution pixel: quarter-grid slope / 4).
+            push = (-2.5 * self.scale / SMOOTH_DOWNSAMPLE) * np.stack([sgx, sgy], axis=1)
             markers = markers + weight[:, None] * shear[None, :] + push
         # Markers are small dark squares (as printed on real gels), drawn in one fillPoly call
         # at 1/16 px precision and softened by the optics.
@@ -183,16 +221,49 @@ class GelSightRenderer:
         mask.fill(0)
         corners = np.round((markers[:, None, :] + self._square[None, :, :]) * 16).astype(np.int32)
         cv2.fillPoly(mask, list(corners), 255, cv2.LINE_AA, shift=4)
-        # Darkening 1 - 0.78 * mask / 255 by table lookup.
+        # Darkening 1 - 0.78 * mask / 255 by table lookup, the same for the three colours.
         dark = cv2.LUT(cv2.GaussianBlur(mask, (3, 3), 0), _DARK_LUT)
-        noise = self._noise_planes[int(self._rng.integers(0, len(self._noise_planes)))]
-        out = []
-        for plane, grain in zip(planes, noise, strict=True):
-            cv2.multiply(plane, dark, dst=plane)
-            # Noise, saturation and the byte conversion in one pass; the noise bank carries
-            # -0.5, so OpenCV's rounding conversion truncates like clip + astype(uint8).
-            out.append(cv2.add(plane, grain, dtype=cv2.CV_8U))
-        return np.asarray(cv2.merge(out), np.uint8), depth
+        # Rounded to whole grey levels (int16) once per contact state; noise is added per frame.
+        marked_levels = np.asarray(
+            cv2.multiply(shading.image, cv2.merge((dark, dark, dark)), dtype=cv2.CV_16S), np.int16
+        )
+        self._marked_cache = (frame, marked_levels, shading.depth)
+        return marked_levels, shading.depth
+
+
+@dataclass(frozen=True)
+class _Shading:
+    """What a contact state renders to before markers and noise (see GelSightRenderer._shading)."""
+
+    key: tuple[float, tuple[float, float], tuple[float, float]]
+    depth: FloatImage
+    image: FloatImage
+    """The shaded elastomer, float32 BGR (markers and noise not yet applied)."""
+    smooth: FloatImage | None
+    """Blurred depth at 1/SMOOTH_DOWNSAMPLE resolution (None without contact)."""
+
+
+def _sample_with_gradient(
+    field: FloatImage, points: npt.NDArray[np.floating[Any]]
+) -> tuple[FloatImage, FloatImage, FloatImage]:
+    """Bilinear value and gradient (per field pixel) of ``field`` at (x, y) ``points`` in its
+    pixel-index coordinates, clamped to the interior; the gradient is the bilinear patch's own
+    (its slopes between the four neighbours), four gathers in all."""
+    h, w = field.shape
+    x = np.clip(points[:, 0], 0.0, w - 1.001)
+    y = np.clip(points[:, 1], 0.0, h - 1.001)
+    x0 = x.astype(np.int32)
+    y0 = y.astype(np.int32)
+    fx = (x - x0).astype(np.float32)
+    fy = (y - y0).astype(np.float32)
+    top_left, top_right = field[y0, x0], field[y0, x0 + 1]
+    bottom_left, bottom_right = field[y0 + 1, x0], field[y0 + 1, x0 + 1]
+    top = top_left + (top_right - top_left) * fx
+    bottom = bottom_left + (bottom_right - bottom_left) * fx
+    value = top + (bottom - top) * fy
+    gx = (top_right - top_left) * (1 - fy) + (bottom_right - bottom_left) * fy
+    gy = bottom - top
+    return np.asarray(value, np.float32), np.asarray(gx, np.float32), np.asarray(gy, np.float32)
 
 
 _DARK_LUT = (1.0 - (0.78 / 255.0) * np.arange(256, dtype=np.float32)).astype(np.float32).reshape(1, 256)
@@ -240,12 +311,9 @@ def _sensor_setup(width: int, height: int, setup: int) -> tuple[FloatImage, Floa
 
 
 @functools.lru_cache(maxsize=8)
-def _noise_planes(width: int, height: int, setup: int) -> list[tuple[FloatImage, FloatImage, FloatImage]]:
-    """The sensor's noise frames as planes, less 0.5 (see render)."""
-    return [
-        tuple(np.ascontiguousarray(n[..., c] - np.float32(0.5)) for c in range(3))  # type: ignore[misc]
-        for n in _sensor_setup(width, height, setup)[2]
-    ]
+def _noise_frames(width: int, height: int, setup: int) -> list[npt.NDArray[np.int16]]:
+    """The sensor's noise frames in whole grey levels (see render)."""
+    return [np.asarray(np.rint(n), np.int16) for n in _sensor_setup(width, height, setup)[2]]
 
 
 @functools.lru_cache(maxsize=16)
