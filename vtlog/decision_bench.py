@@ -129,6 +129,55 @@ def calibrate_head(model: GraspOutcomeModel, fused: Tensor, thresholds: Tensor) 
 
 
 @dataclass(frozen=True)
+class DatasetReplayRate:
+    """`vtlog replay` over a whole (simulated) dataset with the benchmark's model."""
+
+    episodes: int
+    fp32_episodes_per_s: float
+    bf16_episodes_per_s: float
+
+
+def dataset_replay_rate(model: GraspOutcomeModel, episodes: int, seed: int) -> DatasetReplayRate:
+    """Episodes per second of a whole-dataset `vtlog replay` (one process, the paper rule), fp32
+    and bf16, everything included: reading and decoding the frames, resizing, the decision,
+    writing each episode's annotated copy and the report. The data are simulated fruit grasps
+    (`vtlog synth` + `vtlog convert`), the model is the benchmark's (calibrated) one."""
+    import shutil
+    import tempfile
+    from pathlib import Path
+
+    from vtlog.conversion import convert_sources
+    from vtlog.models import save_checkpoint
+    from vtlog.replay import replay_episodes
+    from vtlog.sim import synthesize
+
+    work = Path(tempfile.mkdtemp(prefix="vtlog-bench-replay-"))
+    try:
+        synthesize("fruit", work / "sim", episodes=episodes, seed=seed, jobs=2, progress=False)
+        convert_sources([work / "sim"], work / "episodes", jobs=2, progress=False)
+        save_checkpoint(model, None, work / "model")
+        rates: dict[str, float] = {}
+        for precision in ("fp32", "bf16"):
+            result = replay_episodes(
+                [work / "episodes"],
+                model=model.spec.family,
+                checkpoint=str(work / "model"),
+                out_dir=work / f"replay-{precision}",
+                thresholds=np.asarray(CANDIDATE_THRESHOLDS),
+                rule="paper",
+                precision=precision,
+                jobs=1,
+                progress=False,
+            )
+            if result.failures:
+                raise RuntimeError(f"bench replay failed on {result.failures[0]}")
+            rates[precision] = len(result.episodes) / result.wall_s
+        return DatasetReplayRate(episodes, rates["fp32"], rates["bf16"])
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+
+
+@dataclass(frozen=True)
 class DecisionBenchResult:
     """Everything `vtlog bench decision` reports."""
 
@@ -156,6 +205,7 @@ class DecisionBenchResult:
     class_mix: dict[str, float]
     no_decision: int
     distinct_decisions: int
+    dataset: DatasetReplayRate | None = None
 
     @property
     def speedup_fp32(self) -> float:
@@ -191,6 +241,7 @@ def run_decision_bench(
     device: str = "cpu",
     seed: int = 0,
     progress: Callable[[str], None] | None = None,
+    dataset_episodes: int = 8,
 ) -> DecisionBenchResult:
     """Time and compare the two ways on the same random model and inputs (see module doc)."""
     say = progress or (lambda _msg: None)
@@ -250,6 +301,10 @@ def run_decision_bench(
         logits16 = fast16.score_thresholds(fused16, thresholds)
     decisions32 = [decide(x, CANDIDATE_THRESHOLDS) for x in logits32]
     decisions16 = [decide(x, CANDIDATE_THRESHOLDS) for x in logits16]
+    dataset = None
+    if dataset_episodes > 0 and device == "cpu" and family != "cnn_lstm":
+        say(f"whole-dataset replay: {dataset_episodes} simulated episodes, fp32 and bf16")
+        dataset = dataset_replay_rate(model, dataset_episodes, seed)
     return DecisionBenchResult(
         family=family,
         preset=preset,
@@ -275,6 +330,7 @@ def run_decision_bench(
         class_mix=class_mix,
         no_decision=sum(d is None for d in decisions32),
         distinct_decisions=len({d for d in decisions32 if d is not None}),
+        dataset=dataset,
     )
 
 
@@ -321,6 +377,13 @@ def format_report(result: DecisionBenchResult, command: str) -> Iterator[str]:
     )
     pct = 100.0 * r.agree_bf16 / max(r.agreement_episodes, 1)
     yield f"bf16 vs fp32 decisions over {r.agreement_episodes} episodes: {r.agree_bf16}/{r.agreement_episodes} ({pct:.1f}%)"
+    if r.dataset is not None:
+        d = r.dataset
+        yield (
+            f"whole-dataset `vtlog replay` ({d.episodes} simulated episodes, one process, all I/O included): "
+            f"fp32 {d.fp32_episodes_per_s:.2f} episodes/s, bf16 {d.bf16_episodes_per_s:.2f} episodes/s "
+            f"(the reference way's decision alone: {1.0 / r.reference_s:.3f} episodes/s)"
+        )
     mix = ", ".join(f"{k} {100 * v:.0f}%" for k, v in r.class_mix.items())
     yield (
         f"random weights, head bias calibrated so classes are mixed: {mix} of (episode, candidate) pairs; "

@@ -26,10 +26,24 @@ _REEXEC_GUARD = "VTLOG_BENCH_REEXEC"
     show_default=True,
     help="Episodes for the bf16-vs-fp32 decision agreement (not timed).",
 )
+@click.option(
+    "--dataset-episodes",
+    type=click.IntRange(min=0),
+    default=8,
+    show_default=True,
+    help="Simulated episodes for the whole-dataset replay rate (0: skip).",
+)
 @click.option("--device", type=click.Choice(["cpu", "cuda"]), default="cpu", show_default=True)
 @click.option("--seed", type=int, default=0, show_default=True)
 def decision(
-    preset: str, family: str, episodes: int, repeats: int, agreement_episodes: int, device: str, seed: int
+    preset: str,
+    family: str,
+    episodes: int,
+    repeats: int,
+    agreement_episodes: int,
+    dataset_episodes: int,
+    device: str,
+    seed: int,
 ) -> None:
     """Time a 13-candidate threshold decision: the reference way vs vtlog's way (fp32 and bf16)."""
     if not allocator_controlled() and not os.environ.get(_REEXEC_GUARD):
@@ -48,6 +62,7 @@ def decision(
         device=device,
         seed=seed,
         progress=lambda msg: click.echo(msg, err=True),
+        dataset_episodes=dataset_episodes,
     )
     for line in format_report(result, command):
         click.echo(line)

@@ -16,7 +16,7 @@ def test_bench_decides_with_the_paper_rule() -> None:
 
 @pytest.mark.slow
 def test_tiny_bench_agrees_and_reports() -> None:
-    result = run_decision_bench("vivit", "tiny", episodes=1, repeats=1, agreement_episodes=4)
+    result = run_decision_bench("vivit", "tiny", episodes=1, repeats=1, agreement_episodes=4, dataset_episodes=2)
     assert result.agree_fp32 == 1
     assert result.max_diff_fp32 < 1e-4
     assert result.agreement_episodes == 4
@@ -26,4 +26,8 @@ def test_tiny_bench_agrees_and_reports() -> None:
     lines = list(format_report(result, "vtlog bench decision --preset tiny"))
     assert lines[0] == "$ vtlog bench decision --preset tiny"
     assert any("speed-up" in line for line in lines)
+    # The whole-dataset replay really ran both precisions over the simulated episodes.
+    assert result.dataset is not None and result.dataset.episodes == 2
+    assert result.dataset.fp32_episodes_per_s > 0 and result.dataset.bf16_episodes_per_s > 0
+    assert any("whole-dataset `vtlog replay`" in line for line in lines)
     assert len(CANDIDATE_THRESHOLDS) == 13

@@ -19,7 +19,9 @@ training, and again if the model's weights change.
 from __future__ import annotations
 
 import copy
+import functools
 import weakref
+from concurrent.futures import ThreadPoolExecutor
 from typing import Literal
 
 import torch
@@ -64,6 +66,9 @@ class _FastViViTBlock:
         self.fc2 = (cast(block.mlp.fc2.weight), cast(block.mlp.fc2.bias))
         # For 8-frame temporal attention the explicit product beats the fused kernel in bf16 (not fp32).
         self.temporal_explicit = dtype == torch.bfloat16
+        # In bf16, oneDNN's linear with a GELU post-op (exact erf GELU on the fp32 accumulator)
+        # replaces linear + a separate GELU pass: 2.3x faster on one thread for the MLP's first half.
+        self.fused_gelu = dtype == torch.bfloat16 and _onednn_linear_gelu_works()
 
     def __call__(self, x: Tensor) -> Tensor:
         """fp32 tokens (T, B, N, D) -> (T, B, N, D), contiguous in and out."""
@@ -89,8 +94,35 @@ class _FastViViTBlock:
         out.addmm_(temporal_tokens, self.proj_temporal_t)
         x = x + out.view(t, b, n, d)
         w, bias, eps = self.mlp_norm
-        hidden = F.gelu(F.linear(F.layer_norm(x, (d,), w, bias, eps).to(self.dtype), *self.fc1))
+        normed = F.layer_norm(x, (d,), w, bias, eps).to(self.dtype)
+        if self.fused_gelu:
+            hidden = _onednn_linear_gelu(normed.view(t * b * n, d), *self.fc1).view(t, b, n, -1)
+        else:
+            hidden = F.gelu(F.linear(normed, *self.fc1))
         return x.add_(F.linear(hidden, *self.fc2))
+
+
+def _onednn_linear_gelu(x: Tensor, weight: Tensor, bias: Tensor) -> Tensor:
+    """gelu(x @ weight.T + bias) in one oneDNN call (2-D bf16 x)."""
+    out: Tensor = torch.ops.mkldnn._linear_pointwise(x, weight, bias, "gelu", [None], "none")
+    return out
+
+
+@functools.cache
+def _onednn_linear_gelu_works() -> bool:
+    """Whether this torch build has oneDNN's fused linear+GELU (a private op) and it computes
+    what linear + GELU does; otherwise the fast path falls back to the two separate ops."""
+    try:
+        g = torch.Generator().manual_seed(0)
+        x = torch.randn(16, 32, generator=g).bfloat16()
+        weight = torch.randn(64, 32, generator=g).bfloat16()
+        bias = torch.randn(64, generator=g).bfloat16()
+        with torch.inference_mode():
+            fused = _onednn_linear_gelu(x, weight, bias).float()
+            plain = F.gelu(F.linear(x.float(), weight.float(), bias.float()))
+        return bool(torch.allclose(fused, plain, rtol=2e-2, atol=2e-2))
+    except (RuntimeError, AttributeError, NotImplementedError):
+        return False
 
 
 class _FastViViT(nn.Module):
@@ -179,6 +211,9 @@ class InferenceModel:
         with torch.no_grad():
             self.visual = _fast_encoder(model.visual_encoder, dtype)
             self.tactile = _fast_encoder(model.tactile_encoder, dtype)
+        self.parallel_encoders = precision == "bf16"
+        """Run the visual and tactile encoders side by side, one thread each (CPU, bf16)."""
+        self._pool: ThreadPoolExecutor | None = None
 
     def embed(
         self,
@@ -188,22 +223,42 @@ class InferenceModel:
         slide_tactile: Tensor | None,
     ) -> Tensor:
         """Frames (B, T, 3, H, W) per sequence (None for an unused modality) -> fused (B, 40), fp32."""
-        pinch: list[Tensor] = []
-        slide: list[Tensor] = []
-        # Our own dtypes decide the precision: an enclosing autocast would only add casts.
-        with torch.inference_mode(), torch.autocast(device_type=self._device_type(), enabled=False):
-            for name, encoder, p, s in (
-                ("visual", self.visual, pinch_visual, slide_visual),
-                ("tactile", self.tactile, pinch_tactile, slide_tactile),
-            ):
-                if encoder is None:
-                    continue
-                both = pinch_and_slide(self.model.spec.modality, name, p, s)
-                b = both.shape[0] // 2
-                emb = encoder(both)
-                pinch.append(emb[:b])
-                slide.append(emb[b:])
+        work: list[tuple[nn.Module, Tensor]] = []
+        for name, encoder, p, s in (
+            ("visual", self.visual, pinch_visual, slide_visual),
+            ("tactile", self.tactile, pinch_tactile, slide_tactile),
+        ):
+            if encoder is not None:
+                work.append((encoder, pinch_and_slide(self.model.spec.modality, name, p, s)))
+        threads = torch.get_num_threads()
+        if self.parallel_encoders and len(work) == 2 and threads >= 2 and self._device_type() == "cpu":
+            # bf16 encoders are bound by their many small element-wise ops, which split poorly
+            # over threads: the two encoders side by side, one thread each, are ~15% faster.
+            # (fp32 is matmul-bound and better served by intra-op threads.)
+            torch.set_num_threads(1)
+            try:
+                other = self._helper().submit(self._encode, *work[1])
+                embeddings = [self._encode(*work[0]), other.result()]
+            finally:
+                torch.set_num_threads(threads)
+        else:
+            embeddings = [self._encode(encoder, frames) for encoder, frames in work]
+        pinch = [emb[: emb.shape[0] // 2] for emb in embeddings]
+        slide = [emb[emb.shape[0] // 2 :] for emb in embeddings]
+        with torch.inference_mode():
             return self.model.head.fuse(pinch + slide)
+
+    def _encode(self, encoder: nn.Module, frames: Tensor) -> Tensor:
+        # Thread-local modes, so set here (this may run on the helper thread). Our own dtypes
+        # decide the precision: an enclosing autocast would only add casts.
+        with torch.inference_mode(), torch.autocast(device_type=self._device_type(), enabled=False):
+            out: Tensor = encoder(frames)
+            return out
+
+    def _helper(self) -> ThreadPoolExecutor:
+        if self._pool is None:
+            self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="vtlog-encoder")
+        return self._pool
 
     def score_thresholds(self, fused: Tensor, thresholds: Tensor) -> Tensor:
         """Fused (B, 40) and thresholds (B, K) or (K,) -> logits (B, K, 3), fp32, one head call."""
