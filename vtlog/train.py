@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 import torch
 from torch import Tensor, nn
-from torch.utils.data import DataLoader, TensorDataset
+from torch.utils.data import DataLoader, Dataset, TensorDataset
 from tqdm import tqdm
 
 from vtlog.checkpoint_registry import record_checkpoint
@@ -54,6 +54,7 @@ from vtlog.datasets import (
 )
 from vtlog.errors import CheckpointError, OverwriteError, VtlogError
 from vtlog.evaluate import EvalResult, batch_inputs, evaluate_model, model_logits, scores
+from vtlog.models.attention import PIXEL_SCALE
 from vtlog.models.checkpoint import Model, checkpoint_config, load_checkpoint, save_checkpoint
 from vtlog.models.grasp_model import GraspOutcomeModel
 from vtlog.models.presets import FAMILIES, MODALITIES, PRESET_NAMES, default_spec
@@ -207,6 +208,36 @@ def _check(config: TrainConfig) -> None:
         raise OverwriteError(
             "run folder already holds a trained model; choose another -o or pass --force", path=config.run_dir
         )
+
+
+def set_input_centres(
+    model: Model, dataset: Dataset[dict[str, Tensor]], generator: torch.Generator, samples: int = 64
+) -> dict[str, list[float]]:
+    """Set each transformer encoder's input centring to the per-channel mean (0..1) of its
+    modality's frames over up to `samples` training episodes; returns the means by modality.
+    (CNN+LSTM encoders normalise with their batch norms and are left alone.)"""
+    count = len(dataset)  # type: ignore[arg-type]
+    picks = torch.randperm(count, generator=generator)[: min(samples, count)].tolist()
+    sums: dict[str, Tensor] = {}
+    frames: dict[str, int] = {}
+    for index in picks:
+        for name, value in dataset[index].items():
+            modality = name.rsplit("_", 1)[-1]
+            if modality not in ("visual", "tactile") or value.ndim != 4:
+                continue
+            # (T, C, H, W) 0..255 -> per-channel sum of the frame means.
+            per_frame = value.float().mean(dim=(2, 3)) * PIXEL_SCALE
+            sums[modality] = sums.get(modality, torch.zeros(per_frame.shape[1])) + per_frame.sum(dim=0)
+            frames[modality] = frames.get(modality, 0) + per_frame.shape[0]
+    means: dict[str, list[float]] = {}
+    for modality, encoder in (("visual", model.visual_encoder), ("tactile", model.tactile_encoder)):
+        patch_embed = getattr(encoder, "patch_embed", None)
+        if patch_embed is None or modality not in sums:
+            continue
+        mean = sums[modality] / frames[modality]
+        patch_embed.set_pixel_mean(mean)
+        means[modality] = [round(float(v), 4) for v in mean]
+    return means
 
 
 def _build_model(config: TrainConfig, object_classes: tuple[str, ...]) -> tuple[Model, dict[str, Any]]:
@@ -394,6 +425,9 @@ def train_split(
             path=config.data_dir,
         )
     generator = torch.Generator().manual_seed(config.seed + split_index)
+    pixel_means = (
+        None if config.init_from is not None else set_input_centres(model, datasets["train"], generator)
+    )
     standardised: tuple[Tensor, Tensor] | None = None
     loader_options: dict[str, Any] = {
         "num_workers": config.workers,
@@ -458,6 +492,7 @@ def train_split(
         "batch_size": batch_size,
         "freeze_encoders": config.freeze_encoders or config.task == "fruit",
         "init_from": origin["init_from"],
+        "pixel_mean": pixel_means,
         "train_episodes": len(split.train),
         "val_episodes": len(split.val),
         "test_episodes": [_relative(r, config.data_dir) for r in split.test],

@@ -1,47 +1,29 @@
-"""Does the rollout mean something? On simulated grasps, with a tiny tactile-only TimeSformer
-trained briefly, the spatial attention mass inside the true contact region of the tactile
-frames (simulator depth > 0.05 px at the selected frames) should exceed its area share.
+"""Does the rollout mean something? On simulated grasps, a tiny tactile-only TimeSformer trained
+briefly on outcome labels should put more of its rollout mass inside the true contact region
+of the held-out grasps' tactile frames (simulator depth > 0.05 px at the selected frames) than
+that region's share of the frame, and clearly more than the same region draws before contact.
 
-Measured (8 simulated apple/tomato grasps, 40 full-batch Adam steps at lr 3e-3 on every
-(episode, candidate threshold) pair labelled from the true safe interval, qkv init x15):
-mean mass 0.0673 vs mean area share 0.0669 (ratio 1.005). Untrained, x1 init trained for 20
-epochs with `vtlog train`, and x5 init all gave ratio 1.000: a tiny model trained this briefly
-keeps near-uniform attention and learns through the value path.
+Recipe: 32 simulated apple/tomato grasps, 24 to train and 8 held out; the model's input
+centring set from the training frames (`vtlog.train.set_input_centres`, as `vtlog train`
+does); Adam, lr 3e-3, 80 steps on random batches of 4 grasps x 13 candidate thresholds
+labelled from the true safe interval; seeds 0, 1, 2. The rollout is the project's own
+(`episode_rollout` on the converted episode files, `pixel_attention` to pixels).
 
-Re-measured with the last block's raw CLS spatial attention beside the rollout (ratio of mass
-to area share, raw last block / rollout): lr 3e-3 x15 40 steps 1.015 / 1.014; lr 1e-2 x1
-120 steps 1.000 / 1.000; 32 grasps, batch 8, lr 1e-2, 120 steps 1.002 / 1.001; plus a linear
-probe regressing the true safe interval from the fused embedding (x15, 60-100 steps, lr 3e-3
-or 1e-2) at most 1.027 / 1.011; all encoder weights x10 or patch embedding x10: 0.94-1.05 /
-0.98-1.02. The raw attention is as uniform as the rollout, so the rollout's residual mixing
-does not hide a signal. Where it is lost: at init the tactile CLS output barely depends on
-the episode (std across 8 grasps 0.007 per dim, norm 5.6), because a contact patch's token
-differs from a background patch's by less than background tokens differ among themselves
-(layer-normed tokens: contact-background mean distance 0.51, background spread 1.15: marker
-phase per patch, vignette, colour cast); the loss settles on the threshold prior within 40
-steps and the attention logits get almost no gradient. No recipe within this test's runtime
-budget (< 90 s on 2 cores: ~1 s per full-batch step on 8 grasps) was found; subtracting each
-sequence's first (no-contact) frame from its frames, x15, 40 steps: 1.003 / 1.001 too.
-Contact-position label (the model then needs the contact: a CLS token under uniform attention
-sees the mean of the layer-normed patch tokens, in which the position embedding is a constant,
-so only attention to the contact patches, or the weak layer-norm interaction, tells where it
-is): the bare tiny TimeSformer encoder (tactile geometry) plus a linear readout of its CLS
-embedding, trained on simulator GelSight frames rendered directly with GelSightRenderer (apple
-and tomato instances, 4 sensor setups, contact centre drawn uniformly in x 35-165, y 25-125 px,
-no shear), held-out 48 of 208 grasps, Adam on random mini-batches; mass/area ratio raw last
-block / rollout over the held-out frames: quadrant label, 4 frames, max depth ~5.6 px (1 mm
-closure), batch 32, lr 3e-3, 150 steps: loss 1.38 (chance), test accuracy 0.25, 1.000 / 1.000;
-left/right label, max depth 8-14 px (contact ~16 % of the frame), 2 frames, batch 16, lr 1e-2,
-120 steps: accuracy 0.65, 1.009 / 1.003; 1 frame, qkv x10, lr 3e-3, 160 steps: 0.50,
-1.019 / 1.007; same with one sensor setup: 0.58, 1.023 / 1.008; qkv x5 and position
-embedding x25: 0.50, 1.000 / 1.000; qkv x5, 400 steps: 0.50, 1.003 / 1.001; default init, lr
-1e-3, 300 steps: 0.50, 1.000 / 1.000 (loss never clearly below 0.64). The contact is plain
-in these frames (mean |change| 24 grey levels inside the contact, 2.7 outside), yet a few
-hundred steps (the most this test can afford: ~0.3 s CPU per 16-frame step on 2 cores) do
-not get the model off the chance plateau, so the attention never leaves uniform. The
-assertion (mass at least 1.2 x area share) therefore fails today and is marked
-xfail(strict): it turns into a failure the day a training recipe makes the model attend to
-contact, so this file must then be updated.
+Measured (mass in contact / contact area share, held-out grasps): 1.012, 0.891, 1.061 for
+seeds 0, 1, 2; the pre-contact control 1.067, 0.863, 1.009. So this fails today and is
+marked xfail(strict): it turns into a failure the day a recipe makes the model attend to
+contact, and this file must then be updated.
+
+What is known (see the closing note of issue 7 for the figures): before the transformers
+centred their inputs, every recipe tried gave 1.00-1.03, because all-positive GelSight
+pixels (mean ~0.67) give every patch token one shared offset that Adam grows (all kernel
+weights move with one sign) until layer-normed tokens are alike and the embedding of a
+trained model barely depends on the grasp; centring fixed that collapse (fused-embedding
+spread across episodes 8x-55x larger after `vtlog train`), but not the uniform attention.
+With a scalar centre of 0.70 instead of the per-channel training mean the same recipe gave
+2.31 at seed 0, with 0.67 it gave 0.94: concentrated attention appears or not on such small
+changes, which is not a result a test can rest on. The control matters: the simulator puts
+the contact near the frame centre, so a content-blind centre bias would pass the first check.
 """
 
 from __future__ import annotations
@@ -59,61 +41,83 @@ from vtlog.episode import Episode
 from vtlog.manifest import read_manifest
 from vtlog.models import build_grasp_model
 from vtlog.sim import read_depth_maps, read_truth, synthesize
+from vtlog.train import set_input_centres
 
 CONTACT_DEPTH_PX = 0.05
 CANDIDATES = np.arange(4.0, 17.0)
+SEEDS = (0, 1, 2)
+STEPS = 80
+BATCH = 4
 
 
-@pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="tiny briefly-trained models keep uniform attention (ratio 1.005)")
-def test_tactile_attention_mass_in_contact_exceeds_area_share(tmp_path: Path) -> None:
-    sim, out = tmp_path / "sim", tmp_path / "episodes"
-    synthesize("fruit", sim, episodes=8, classes=["apple", "tomato"], seed=0, jobs=2, progress=False)
-    convert_sources([sim], out, jobs=2, progress=False)
-    truth = read_truth(sim)["episodes"]
-    entries = read_manifest(out)
-
-    torch.manual_seed(0)
+def _train_and_measure(
+    seed: int, episodes: list[Episode], depths: list[dict[str, np.ndarray]], labels: torch.Tensor
+) -> tuple[float, float]:
+    """(mass / area share in contact, control ratio before contact) on the held-out grasps."""
+    train = [i for i in range(len(episodes)) if i % 4 != 3]
+    held_out = [i for i in range(len(episodes)) if i % 4 == 3]
+    torch.manual_seed(seed)
     model = build_grasp_model("timesformer", "tiny", "tactile")
-    with torch.no_grad():
-        for name, parameter in model.named_parameters():
-            if "qkv" in name:
-                parameter.mul_(15.0)  # start from content-dependent attention
-    pinch: list[torch.Tensor] = []
-    slide: list[torch.Tensor] = []
-    labels: list[list[int]] = []
-    for entry in entries:
-        inputs = model_inputs(Episode.open(out / entry.path), model).tensors()
-        pinch_tactile, slide_tactile = inputs["pinch_tactile"], inputs["slide_tactile"]
-        assert pinch_tactile is not None and slide_tactile is not None
-        pinch.append(pinch_tactile)
-        slide.append(slide_tactile)
-        low, high = truth[entry.source]["safe_interval"]
-        high = np.inf if high is None else high
-        labels.append([0 if c < low else (2 if c > high else 1) for c in CANDIDATES])
-    frames_p, frames_s, target = torch.cat(pinch), torch.cat(slide), torch.tensor(labels)
+    inputs = [model_inputs(e, model).tensors() for e in episodes]
+    pinch = torch.cat([x["pinch_tactile"] for x in inputs])  # type: ignore[misc]
+    slide = torch.cat([x["slide_tactile"] for x in inputs])  # type: ignore[misc]
+    samples = [{"pinch_tactile": pinch[i], "slide_tactile": slide[i]} for i in train]
+    set_input_centres(model, samples, torch.Generator().manual_seed(seed))  # type: ignore[arg-type]
     thresholds = torch.tensor(CANDIDATES, dtype=torch.float32)
     optimiser = torch.optim.Adam(model.parameters(), lr=3e-3)
+    rng = np.random.default_rng(seed)
     model.train()
-    for _ in range(40):
-        logits = model.score_thresholds(model.embed(None, frames_p, None, frames_s), thresholds)
-        loss = torch.nn.functional.cross_entropy(logits.reshape(-1, 3), target.reshape(-1))
+    for _ in range(STEPS):
+        batch = torch.from_numpy(rng.choice(train, size=BATCH, replace=False))
+        logits = model.score_thresholds(model.embed(None, pinch[batch], None, slide[batch]), thresholds)
+        loss = torch.nn.functional.cross_entropy(logits.reshape(-1, 3), labels[batch].reshape(-1))
         optimiser.zero_grad()
         loss.backward()
         optimiser.step()
     model.eval()
 
-    masses, areas = [], []
-    for entry in entries:
-        rollouts = episode_rollout(model, Episode.open(out / entry.path))
-        depth_maps = read_depth_maps(sim, truth[entry.source])
+    masses, areas, control, control_areas = [], [], [], []
+    for i in held_out:
+        rollouts = episode_rollout(model, episodes[i])
         for name in ("pinch_tactile", "slide_tactile"):
             result = rollouts[name]
-            depth = depth_maps[f"{name.split('_')[0]}_depth"]
+            depth = depths[i][f"{name.split('_')[0]}_depth"].astype(np.float32)
+            final_contact = depth[result.frame_indices[-1]] > CONTACT_DEPTH_PX
             for k, index in enumerate(result.frame_indices):
-                contact = depth[index].astype(np.float32) > CONTACT_DEPTH_PX
+                contact = depth[index] > CONTACT_DEPTH_PX
+                pixels = pixel_attention(result.spatial[k], (200, 150))
                 if contact.any():
-                    masses.append(pixel_attention(result.spatial[k], (200, 150))[contact].sum())
+                    masses.append(pixels[contact].sum())
                     areas.append(contact.mean())
-    assert len(masses) > 50
-    assert np.mean(masses) > 1.2 * np.mean(areas), (np.mean(masses), np.mean(areas))
+                elif name == "pinch_tactile" and final_contact.any():
+                    control.append(pixels[final_contact].sum())
+                    control_areas.append(final_contact.mean())
+    assert len(masses) > 50 and len(control) > 5
+    return float(np.mean(masses) / np.mean(areas)), float(np.mean(control) / np.mean(control_areas))
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="briefly trained tiny models keep near-uniform attention (ratio ~1.0)")
+def test_tactile_attention_mass_in_contact_exceeds_area_share(tmp_path: Path) -> None:
+    sim, out = tmp_path / "sim", tmp_path / "episodes"
+    synthesize("fruit", sim, episodes=32, classes=["apple", "tomato"], seed=0, jobs=2, progress=False)
+    convert_sources([sim], out, jobs=2, progress=False)
+    truth = read_truth(sim)["episodes"]
+    entries = read_manifest(out)
+    episodes = [Episode.open(out / entry.path) for entry in entries]
+    depths = [read_depth_maps(sim, truth[entry.source]) for entry in entries]
+    labels = []
+    for entry in entries:
+        low, high = truth[entry.source]["safe_interval"]
+        high = np.inf if high is None else high
+        labels.append([0 if c < low else (2 if c > high else 1) for c in CANDIDATES])
+    target = torch.tensor(labels)
+
+    measured = [_train_and_measure(seed, episodes, depths, target) for seed in SEEDS]
+    ratios = [m[0] for m in measured]
+    controls = [m[1] for m in measured]
+    report = f"contact ratios {np.round(ratios, 3)}, pre-contact controls {np.round(controls, 3)}"
+    # Over the seeds, the mass in the contact is well above its area share ...
+    assert np.mean(ratios) > 1.3, report
+    # ... and the same region before contact draws clearly less: it is the contact, not the place.
+    assert np.mean(ratios) > np.mean(controls) + 0.3, report

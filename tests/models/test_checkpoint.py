@@ -129,3 +129,37 @@ def test_weights_of_another_model_are_refused(tmp_path: Path) -> None:
     (tmp_path / "a" / "model.safetensors").replace(tmp_path / "b" / "model.safetensors")
     with pytest.raises(CheckpointError, match="do not fit the timesformer tiny model"):
         load_checkpoint(tmp_path / "b")
+
+
+def test_version_1_checkpoint_keeps_its_uncentred_function(tmp_path: Path, make_frames: FrameMaker) -> None:
+    # A version 1 model fed uncentred pixels: its weights alone, no pixel_mean buffers.
+    from safetensors.torch import load_file, save_file
+
+    model = build_grasp_model("timesformer", "tiny").eval()
+    for encoder in (model.visual_encoder, model.tactile_encoder):
+        encoder.patch_embed.set_pixel_mean(torch.zeros(3))  # type: ignore[union-attr]
+    weights, config_path = save_checkpoint(model, None, tmp_path / "old")
+    tensors = {k: v for k, v in load_file(str(weights)).items() if not k.endswith("pixel_mean")}
+    save_file(tensors, str(weights))
+    data = json.loads(config_path.read_text())
+    data["format_version"] = 1
+    config_path.write_text(json.dumps(data))
+
+    loaded, config = load_checkpoint(tmp_path / "old")
+    assert config.format_version == 1
+    pv, pt = make_frames(2, 8, VISUAL_GEOMETRY, 1), make_frames(2, 8, TACTILE_GRASP_GEOMETRY, 2)
+    with torch.inference_mode():
+        assert torch.equal(model.embed(pv, pt, pv, pt), loaded.embed(pv, pt, pv, pt))
+    # Saved again, it is a current-version checkpoint with its (zero) centres.
+    save_checkpoint(loaded, None, tmp_path / "new")
+    assert json.loads((tmp_path / "new" / "config.json").read_text())["format_version"] == 2
+    assert any(k.endswith("pixel_mean") for k in load_file(str(tmp_path / "new" / "model.safetensors")))
+
+
+def test_checkpoint_from_a_newer_vtlog_is_refused(tmp_path: Path) -> None:
+    _, config_path = save_checkpoint(build_grasp_model("vivit", "tiny"), None, tmp_path / "ckpt")
+    data = json.loads(config_path.read_text())
+    data["format_version"] = 99
+    config_path.write_text(json.dumps(data))
+    with pytest.raises(CheckpointError, match="newer than this vtlog reads"):
+        load_checkpoint(tmp_path / "ckpt")

@@ -16,7 +16,9 @@ def test_bench_decides_with_the_paper_rule() -> None:
 
 @pytest.mark.slow
 def test_tiny_bench_agrees_and_reports() -> None:
-    result = run_decision_bench("vivit", "tiny", episodes=1, repeats=1, agreement_episodes=4, dataset_episodes=2)
+    result = run_decision_bench(
+        "vivit", "tiny", episodes=1, repeats=1, agreement_episodes=4, dataset_episodes=2
+    )
     assert result.agree_fp32 == 1
     assert result.max_diff_fp32 < 1e-4
     assert result.agreement_episodes == 4

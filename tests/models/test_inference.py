@@ -94,3 +94,19 @@ def test_unknown_precision_is_refused() -> None:
     model = build_grasp_model("vivit", "tiny").eval()
     with pytest.raises(ModelInputError, match="precision"):
         InferenceModel(model, "fp16")  # type: ignore[arg-type]
+
+
+def test_fast_path_folds_the_input_centring(make_frames: FrameMaker) -> None:
+    # A data-set centre per channel (as training sets it) is folded into the patch bias.
+    model = build_grasp_model("vivit", "tiny").eval()
+    for encoder, centre in (
+        (model.visual_encoder, (0.2, 0.3, 0.4)),
+        (model.tactile_encoder, (0.66, 0.7, 0.6)),
+    ):
+        assert isinstance(encoder, ViViTEncoder)
+        encoder.patch_embed.set_pixel_mean(torch.tensor(centre))
+    inputs = _inputs(make_frames, 2)
+    with torch.inference_mode():
+        fused = model.embed(*inputs)
+        fast_fused = InferenceModel(model, "fp32").embed(*inputs)
+    assert (fast_fused - fused).abs().max() <= 1e-5 * fused.abs().max()

@@ -20,6 +20,8 @@ from vtlog.models.presets import InputGeometry
 # The reference feeds raw 0..255 pixels; scaling to 0..1 inside the model is a fixed rescale of
 # the patch projection (same function class) that keeps activations in a trainable range.
 PIXEL_SCALE = 1.0 / 255.0
+DEFAULT_PIXEL_MEAN = 0.5
+"""A fresh transformer's per-channel input centre (0..1 units) until training sets the data's."""
 
 
 @dataclass(frozen=True)
@@ -83,6 +85,8 @@ class FeedForward(nn.Module):
 class PatchEmbedding(nn.Module):
     """Non-overlapping (possibly non-square) patches of every frame projected to D."""
 
+    pixel_mean: Tensor
+
     def __init__(self, geometry: InputGeometry, dim: int, in_channels: int = 3) -> None:
         super().__init__()
         self.geometry = geometry
@@ -90,12 +94,26 @@ class PatchEmbedding(nn.Module):
         pw, ph = geometry.patch_size
         # Conv2d kernels are (height, width); the geometry is (width, height).
         self.proj = nn.Conv2d(in_channels, dim, kernel_size=(ph, pw), stride=(ph, pw))
+        # Pixels are centred per channel before the projection (training sets the training
+        # frames' mean, see `set_pixel_mean`). The same function class as uncentred input (the
+        # projection's bias absorbs it), but uncentred all-positive pixels give every patch
+        # token one shared offset that Adam grows step after step (all kernel weights move
+        # with one sign) until layer-normed tokens, hence attention, no longer tell patches
+        # apart: a tiny model's attention stayed uniform on GelSight frames (mean pixel ~0.67).
+        self.register_buffer("pixel_mean", torch.full((in_channels,), DEFAULT_PIXEL_MEAN))
+
+    def set_pixel_mean(self, mean: Tensor) -> None:
+        """Centre inputs on `mean` (per channel, 0..1 units) from now on."""
+        if mean.shape != (self.in_channels,):
+            raise ModelInputError(f"pixel mean must have {self.in_channels} values, got {tuple(mean.shape)}")
+        self.pixel_mean.copy_(mean.to(self.pixel_mean.dtype))
 
     def forward(self, frames: Tensor) -> Tensor:
         """(B, T, C, H, W) raw 0..255 pixels -> (B, T, N, D) with N = patches per frame."""
         check_frames(frames, self.geometry, self.in_channels, None)
         b = frames.shape[0]
-        x = self.proj(rearrange(frames, "b t c h w -> (b t) c h w") * PIXEL_SCALE)
+        centre = self.pixel_mean.to(frames.dtype).view(1, -1, 1, 1)
+        x = self.proj(rearrange(frames, "b t c h w -> (b t) c h w") * PIXEL_SCALE - centre)
         tokens: Tensor = rearrange(x, "(b t) d gh gw -> b t (gh gw) d", b=b)
         return tokens
 

@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import torch
 from safetensors.torch import load_file, save_file
 
 import vtlog
@@ -34,7 +35,9 @@ from vtlog.models.presets import (
 from vtlog.models.slip_model import SlipDetectionModel
 
 FORMAT = "vtlog-checkpoint"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+"""2: transformers centre their input pixels (``*.patch_embed.pixel_mean`` buffers); a version
+1 checkpoint loads with those at 0, which is exactly the function it was trained as."""
 WEIGHTS_NAME = "model.safetensors"
 CONFIG_NAME = "config.json"
 
@@ -51,6 +54,8 @@ class CheckpointConfig:
     object_class_names: tuple[str, ...] | None = None
     vtlog_version: str = vtlog.__version__
     training: dict[str, Any] = field(default_factory=dict)
+    format_version: int = FORMAT_VERSION
+    """The version the checkpoint was written in (a new config is always the current one)."""
 
     def to_json(self) -> dict[str, Any]:
         """The JSON document written as config.json."""
@@ -62,7 +67,7 @@ class CheckpointConfig:
             input_sizes["tactile"] = list(spec.tactile.image_size)
         return {
             "format": FORMAT,
-            "format_version": FORMAT_VERSION,
+            "format_version": FORMAT_VERSION,  # what save_checkpoint writes now
             "model": spec.to_json(),
             "input_sizes": input_sizes,
             "frames_per_sequence": spec.num_frames,
@@ -78,6 +83,11 @@ class CheckpointConfig:
         """Parse config.json content (raises KeyError/TypeError/ValueError when malformed)."""
         if data.get("format") != FORMAT:
             raise ValueError(f"'format' is {data.get('format')!r}, not {FORMAT!r}")
+        if int(data.get("format_version", 1)) > FORMAT_VERSION:
+            raise ValueError(
+                f"format_version {data.get('format_version')} is newer than this vtlog reads ({FORMAT_VERSION}); "
+                "upgrade vtlog"
+            )
         objects = data.get("object_class_names")
         return cls(
             spec=ModelSpec.from_json(data["model"]),
@@ -86,6 +96,7 @@ class CheckpointConfig:
             object_class_names=None if objects is None else tuple(objects),
             vtlog_version=str(data["vtlog_version"]),
             training=dict(data.get("training") or {}),
+            format_version=int(data.get("format_version", 1)),
         )
 
 
@@ -210,6 +221,11 @@ def _load_tensors(model: Model, weights_path: Path, config: CheckpointConfig) ->
         raise CheckpointError(
             f"checkpoint weights are damaged or not safetensors: {exc}", path=weights_path
         ) from exc
+    if config.format_version < 2:
+        # Version 1 models fed uncentred pixels: a zero centre keeps their function.
+        for name, buffer in model.state_dict().items():
+            if name.endswith("patch_embed.pixel_mean") and name not in tensors:
+                tensors[name] = torch.zeros_like(buffer)
     try:
         model.load_state_dict(tensors, strict=True)
     except RuntimeError as exc:

@@ -92,7 +92,7 @@ class _FastViViTBlock:
         temporal_tokens = temporal.permute(2, 0, 1, 3).reshape(t * b * n, d)
         out = F.linear(spatial_tokens, self.proj_spatial, self.proj_bias)
         out.addmm_(temporal_tokens, self.proj_temporal_t)
-        x = x + out.view(t, b, n, d)
+        x = x.add_(out.view(t, b, n, d))  # x is this forward's own buffer (see _FastViViT)
         w, bias, eps = self.mlp_norm
         normed = F.layer_norm(x, (d,), w, bias, eps).to(self.dtype)
         if self.fused_gelu:
@@ -137,7 +137,11 @@ class _FastViViT(nn.Module):
         self.embed_dim = encoder.embed_dim
         conv = encoder.patch_embed.proj
         self.conv_weight = conv.weight.detach().to(dtype)
-        self.conv_bias = None if conv.bias is None else conv.bias.detach().to(dtype)
+        # The input centring folded into the bias: conv(x - m) + b = conv(x) + (b - W m).
+        weight32 = conv.weight.detach().float()
+        centre = encoder.patch_embed.pixel_mean.detach().float()
+        bias32 = torch.zeros(weight32.shape[0]) if conv.bias is None else conv.bias.detach().float()
+        self.conv_bias = (bias32 - weight32.sum(dim=(2, 3)) @ centre).to(dtype)
         self.stride = conv.stride
         # (1, 1, N, D) + (1, T, 1, D) -> frame-major (T, 1, N, D).
         self.position = (encoder.pos_embed + encoder.time_embed).detach().float().transpose(0, 1)
