@@ -162,12 +162,17 @@ def run(job: SlipJob, root: Path) -> JobResult:
     cams = _camera_buffers(len(frames))
     small: list[tuple[npt.NDArray[np.uint8], npt.NDArray[np.uint8]]] = []
     depth_maps: list[npt.NDArray[np.float32]] = []
+    labs: dict[int, npt.NDArray[np.uint8]] = {}  # keyed by id(); the arrays live in `small`
     for index, state in enumerate(states):
         # Camera then GelSight per frame, as Scene.render, so the same RNG draws.
         scene.camera.render(state.camera, out=cams[index])
         gel, depth = scene.gelsight.render(state.tactile)
         depth_maps.append(depth)
-        small.append((gel, np.asarray(cv2.cvtColor(gel, cv2.COLOR_BGR2Lab), np.uint8)))
+        # The renderer hands back the same array for the same pixels: convert those once.
+        lab = labs.get(id(gel))
+        if lab is None:
+            lab = labs[id(gel)] = np.asarray(cv2.cvtColor(gel, cv2.COLOR_BGR2Lab), np.uint8)
+        small.append((gel, lab))
     big = _upscale_buffer()
     for index, frame in enumerate(frames):
         gel, lab = small[index]

@@ -86,6 +86,8 @@ class GelSightRenderer:
         self._mask = np.zeros((height, width), np.uint8)
         self._shading_cache: _Shading | None = None
         self._marked_cache: tuple[TactileFrame, npt.NDArray[np.int16], FloatImage] | None = None
+        self._noisy: dict[int, ByteImage] = {}
+        """The current contact state's frames by noise index (see render)."""
         self._rng = rng
         radius = CURVATURE_PX_PER_MM * instance.curvature_mm * self.scale
         shape = instance.shape
@@ -185,16 +187,24 @@ class GelSightRenderer:
     def render(self, frame: TactileFrame) -> tuple[ByteImage, FloatImage]:
         """One BGR frame and its true depth map (px, at the output resolution)."""
         marked, depth = self._marked(frame)
-        noise = self._noise_frames[int(self._rng.integers(0, len(self._noise_frames)))]
-        # Noise, saturation and the byte conversion in one pass, in whole grey levels (int16:
-        # half the memory traffic of float32, and this runs on every frame).
-        return np.asarray(cv2.add(marked, noise, dtype=cv2.CV_8U), np.uint8), depth
+        index = int(self._rng.integers(0, len(self._noise_frames)))
+        # A held contact with a noise frame it has had before gives the same pixels again: the
+        # same (read-only) array is returned, so callers can reuse what they derived from it.
+        image = self._noisy.get(index)
+        if image is None:
+            # Noise, saturation and the byte conversion in one pass, in whole grey levels
+            # (int16: half the memory traffic of float32).
+            image = np.asarray(cv2.add(marked, self._noise_frames[index], dtype=cv2.CV_8U), np.uint8)
+            image.flags.writeable = False
+            self._noisy[index] = image
+        return image, depth
 
     def _marked(self, frame: TactileFrame) -> tuple[npt.NDArray[np.int16], FloatImage]:
         """The noiseless frame (BGR grey levels as int16, markers drawn) and the depth map of a contact
         state. A held grasp repeats its state frame after frame, so the last one is kept."""
         if self._marked_cache is not None and self._marked_cache[0] == frame:
             return self._marked_cache[1], self._marked_cache[2]
+        self._noisy = {}
         shading = self._shading(frame)
         smooth = shading.smooth
         markers = self._markers
