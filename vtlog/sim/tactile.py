@@ -79,7 +79,9 @@ class GelSightRenderer:
         family = "smooth" if instance.texture == "printed" else instance.texture
         self._texture = _texture(family, instance.texture_seed, width, height)
         self._texture_amp = 0.5 * instance.texture_amplitude
-        self._texture_factor = np.asarray(1.0 + self._texture_amp * self._texture, np.float32)
+        self._texture_factor = _texture_factor(
+            family, instance.texture_seed, width, height, self._texture_amp
+        )
         self._profile_key: tuple[float, float] | None = None
         self._profile_q: FloatImage | None = None
         self._planes = tuple(np.ascontiguousarray(self._background[..., c]) for c in range(3))
@@ -181,7 +183,8 @@ class GelSightRenderer:
             )
         else:
             image = self._background
-        self._shading_cache = _Shading(key, depth, np.asarray(image, np.float32), smooth)
+        # +0.5: the marked frame is truncated to whole grey levels (see _marked), so this rounds.
+        self._shading_cache = _Shading(key, depth, np.asarray(cv2.add(image, 0.5), np.float32), smooth)
         return self._shading_cache
 
     def render(self, frame: TactileFrame) -> tuple[ByteImage, FloatImage]:
@@ -234,9 +237,11 @@ class GelSightRenderer:
         # Darkening 1 - 0.78 * mask / 255 by table lookup, the same for the three colours.
         dark = cv2.LUT(cv2.GaussianBlur(mask, (3, 3), 0), _DARK_LUT)
         # Rounded to whole grey levels (int16) once per contact state; noise is added per frame.
+        # Float multiply, then truncate (the shading carries +0.5): OpenCV's mixed-type multiply
+        # straight to int16 is 4x slower.
         marked_levels = np.asarray(
-            cv2.multiply(shading.image, cv2.merge((dark, dark, dark)), dtype=cv2.CV_16S), np.int16
-        )
+            cv2.multiply(shading.image, cv2.merge((dark, dark, dark))), np.float32
+        ).astype(np.int16)
         self._marked_cache = (frame, marked_levels, shading.depth)
         return marked_levels, shading.depth
 
@@ -324,6 +329,12 @@ def _sensor_setup(width: int, height: int, setup: int) -> tuple[FloatImage, Floa
 def _noise_frames(width: int, height: int, setup: int) -> list[npt.NDArray[np.int16]]:
     """The sensor's noise frames in whole grey levels (see render)."""
     return [np.asarray(np.rint(n), np.int16) for n in _sensor_setup(width, height, setup)[2]]
+
+
+@functools.lru_cache(maxsize=16)
+def _texture_factor(family: str, seed: int, width: int, height: int, amplitude: float) -> FloatImage:
+    """1 + amplitude * texture over the whole slidable texture (an object's grasps share it)."""
+    return np.asarray(1.0 + amplitude * _texture(family, seed, width, height), np.float32)
 
 
 @functools.lru_cache(maxsize=16)
