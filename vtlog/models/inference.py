@@ -83,8 +83,12 @@ class _FastViViTBlock:
         tq = qkv[:, :, :, 1].reshape(t, b * n, 3, h, e).permute(2, 1, 3, 0, 4)
         spatial = F.scaled_dot_product_attention(s[0], s[1], s[2])
         if self.temporal_explicit:
-            scores = (tq[0] @ tq[1].transpose(-2, -1)) * (e**-0.5)
-            temporal = torch.softmax(scores, dim=-1) @ tq[2]
+            # The 8x8 softmax written out, in fp32: torch.softmax over rows of 8 costs more
+            # than the matmuls around it (0.85 ms for 6400 rows), and fp32 rounds less.
+            scores = (tq[0] @ tq[1].transpose(-2, -1)).float().mul_(e**-0.5)
+            weights = scores.sub_(scores.amax(dim=-1, keepdim=True)).exp_()
+            weights = weights.div_(weights.sum(dim=-1, keepdim=True)).to(self.dtype)
+            temporal = weights @ tq[2]
         else:
             temporal = F.scaled_dot_product_attention(tq[0], tq[1], tq[2])
         # (T*B, h, N, e) -> (T*B*N, D) and (B*N, h, T, e) -> (T*B*N, D); copies only where the layout needs one.
