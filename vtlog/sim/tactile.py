@@ -71,13 +71,12 @@ class GelSightRenderer:
         # Sensor setup (elastomer, markers, noise) and object texture are cached per process,
         # keyed by seeds: a session's grasps share one sensor and reuse never changes a pixel.
         setup = int(rng.integers(0, 2**31 - 1)) if setup_seed is None else setup_seed
-        self._background, self._markers, self._noise = _sensor_setup(width, height, setup)
+        self._background, self._markers, _ = _sensor_setup(width, height, setup)
         self._noise_frames = _noise_frames(width, height, setup)
         half = 1.6 * self.scale
         self._square = np.array([[-half, -half], [half, -half], [half, half], [-half, half]], np.float32)
         # Printed labels are flat to the touch: the gel sees them as a smooth surface.
         family = "smooth" if instance.texture == "printed" else instance.texture
-        self._texture = _texture(family, instance.texture_seed, width, height)
         self._texture_amp = 0.5 * instance.texture_amplitude
         self._texture_factor = _texture_factor(
             family, instance.texture_seed, width, height, self._texture_amp

@@ -100,8 +100,11 @@ def nonzero_box(maps: list[npt.NDArray[np.float32]]) -> tuple[int, int, int, int
             continue
         seen.add(id(depth))
         touched = depth != 0 if touched is None else touched | (depth != 0)
-    if touched is None:
-        return 0, 0, 0, 0
+    return (0, 0, 0, 0) if touched is None else _box(touched)
+
+
+def _box(touched: npt.NDArray[np.bool_]) -> tuple[int, int, int, int]:
+    """(y0, y1, x0, x1) of the True cells of an (H, W) mask; an empty box at the origin if none."""
     rows = np.flatnonzero(touched.any(axis=1))
     cols = np.flatnonzero(touched.any(axis=0))
     if rows.size == 0:
@@ -114,13 +117,7 @@ def _crop_to_nonzero(stack: npt.NDArray[Any]) -> tuple[npt.NDArray[Any], npt.NDA
     _, height, width = stack.shape
     # Integer view: exact zero test, and far faster than float16 arithmetic in numpy.
     bits = stack.view(np.uint16) if stack.dtype == np.float16 else stack
-    touched = np.any(bits != 0, axis=0)
-    rows = np.flatnonzero(touched.any(axis=1))
-    cols = np.flatnonzero(touched.any(axis=0))
-    if rows.size == 0:
-        y0 = y1 = x0 = x1 = 0
-    else:
-        y0, y1, x0, x1 = int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1
+    y0, y1, x0, x1 = _box(np.any(bits != 0, axis=0))
     cropped = stack[:, y0:y1, x0:x1]
     cropped = np.asfortranarray(cropped) if stack.flags.f_contiguous else np.ascontiguousarray(cropped)
     return cropped, np.array([y0, x0, height, width], np.int32)
