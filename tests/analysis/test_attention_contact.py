@@ -1,29 +1,22 @@
-"""Does the rollout mean something? On simulated grasps, a tiny tactile-only TimeSformer trained
-briefly on outcome labels should put more of its rollout mass inside the true contact region
-of the held-out grasps' tactile frames (simulator depth > 0.05 px at the selected frames) than
-that region's share of the frame, and clearly more than the same region draws before contact.
+"""Does the rollout mean something? On simulated grasps, a tiny tactile TimeSformer trained to
+read how deep the sensor is pressed in each of its frames should put more of its rollout mass
+inside the true contact region (simulator depth > 0.05 px) of held-out grasps' tactile frames
+than that region's share of the frame, and the mass should follow the contact when the contact
+moves (a place bias of the simulator, which puts contacts near the frame centre, would not).
 
-Recipe: 32 simulated apple/tomato grasps, 24 to train and 8 held out; the model's input
-centring set from the training frames (`vtlog.train.set_input_centres`, as `vtlog train`
-does); Adam, lr 3e-3, 80 steps on random batches of 4 grasps x 13 candidate thresholds
-labelled from the true safe interval; seeds 0, 1, 2. The rollout is the project's own
-(`episode_rollout` on the converted episode files, `pixel_attention` to pixels).
+Recipe: 32 simulated apple/tomato grasps, 24 to train and 8 held out; input centring from the
+training frames (`vtlog.train.set_input_centres`, as `vtlog train` does); the tactile encoder
+with a linear read-out of the 8 selected frames' true max depth (mean squared error), Adam
+lr 5e-3, 250 steps on batches of 4 grasps (pinch and slide sequences); seeds 0, 1, 2. Per-frame
+press depth is the signal the robot's own trigger reads and the one the grasp-outcome labels
+rest on. With the outcome labels alone (24 grasps, 80-300 steps) attention stayed near uniform
+(ratio 1.00-1.11): they are mostly predictable from the candidate threshold itself.
 
-Measured (mass in contact / contact area share, held-out grasps): 1.012, 0.891, 1.061 for
-seeds 0, 1, 2; the pre-contact control 1.067, 0.863, 1.009. So this fails today and is
-marked xfail(strict): it turns into a failure the day a recipe makes the model attend to
-contact, and this file must then be updated.
-
-What is known (see the closing note of issue 7 for the figures): before the transformers
-centred their inputs, every recipe tried gave 1.00-1.03, because all-positive GelSight
-pixels (mean ~0.67) give every patch token one shared offset that Adam grows (all kernel
-weights move with one sign) until layer-normed tokens are alike and the embedding of a
-trained model barely depends on the grasp; centring fixed that collapse (fused-embedding
-spread across episodes 8x-55x larger after `vtlog train`), but not the uniform attention.
-With a scalar centre of 0.70 instead of the per-channel training mean the same recipe gave
-2.31 at seed 0, with 0.67 it gave 0.94: concentrated attention appears or not on such small
-changes, which is not a result a test can rest on. The control matters: the simulator puts
-the contact near the frame centre, so a content-blind centre bias would pass the first check.
+Measured (mass in contact / contact area share on the held-out grasps, seeds 0, 1, 2): 4.48,
+2.44, 1.12 (mean 2.68); with frames and masks rolled 40 px (two patches) sideways, away from
+the centre: 4.45, 2.41, 1.12; the place the contact left, after the move: 0.78, 1.04, 1.02.
+Some seeds stay near uniform (seed 2 here; 1 of 5 in a wider sweep, whose mean was 2.37), hence
+the mean over seeds. Shorter or slower training (150 steps at lr 3e-3) left most seeds uniform.
 """
 
 from __future__ import annotations
@@ -34,90 +27,125 @@ import numpy as np
 import pytest
 import torch
 
-from vtlog.analysis.attention import episode_rollout, pixel_attention
+from vtlog.analysis.attention import episode_rollout, pixel_attention, rollout, split_relevance
 from vtlog.analysis.output_files import model_inputs
 from vtlog.conversion import convert_sources
 from vtlog.episode import Episode
 from vtlog.manifest import read_manifest
 from vtlog.models import build_grasp_model
+from vtlog.models.grasp_model import GraspOutcomeModel
 from vtlog.sim import read_depth_maps, read_truth, synthesize
 from vtlog.train import set_input_centres
 
 CONTACT_DEPTH_PX = 0.05
-CANDIDATES = np.arange(4.0, 17.0)
 SEEDS = (0, 1, 2)
-STEPS = 80
+STEPS = 250
 BATCH = 4
+SHIFT_PX = 40  # two 20 px patches, so the patch grid sees the same contact, moved
+SEQUENCES = ("pinch_tactile", "slide_tactile")
+
+
+def _mass_ratio(maps: np.ndarray, masks: np.ndarray) -> float:
+    """Mean attention mass inside the masks over their mean area share; maps (F, gh, gw) per
+    frame summing to 1, masks (F, H, W); frames without contact are left out."""
+    touched = [k for k in range(len(masks)) if masks[k].any()]
+    masses = [pixel_attention(maps[k], (200, 150))[masks[k]].sum() for k in touched]
+    return float(np.mean(masses) / np.mean([masks[k].mean() for k in touched]))
+
+
+def _spatial_maps(
+    model: GraspOutcomeModel, pinch: torch.Tensor, slide: torch.Tensor
+) -> dict[str, np.ndarray]:
+    """Per-frame rollout maps (B, T, gh, gw) of each tactile sequence."""
+    with torch.inference_mode():
+        _, attention = model.embed_with_attention(None, pinch, None, slide)
+    maps = {}
+    for name in SEQUENCES:
+        relevance = rollout("timesformer", attention[name]).double().numpy()
+        maps[name] = np.stack([split_relevance(r, model.spec.tactile)[0] for r in relevance])
+    return maps
+
+
+def _shift_away_from_centre(frames: torch.Tensor, masks: np.ndarray) -> tuple[torch.Tensor, np.ndarray, int]:
+    """One sequence's frames (T, C, H, W) and masks (T, H, W) rolled sideways, away from the frame
+    centre (the contact stays inside the frame: contacts span at most ~100 px here)."""
+    _, xs = np.nonzero(masks[-1])
+    shift = SHIFT_PX if xs.mean() < 100 else -SHIFT_PX
+    return torch.roll(frames, shift, dims=-1), np.roll(masks, shift, axis=-1), shift
 
 
 def _train_and_measure(
-    seed: int, episodes: list[Episode], depths: list[dict[str, np.ndarray]], labels: torch.Tensor
-) -> tuple[float, float]:
-    """(mass / area share in contact, control ratio before contact) on the held-out grasps."""
+    seed: int, episodes: list[Episode], masks: list[dict[str, np.ndarray]], max_depth: torch.Tensor
+) -> tuple[float, float, float]:
+    """(contact ratio, ratio with the contact moved, ratio at the contact's old place after the
+    move) on the held-out grasps."""
     train = [i for i in range(len(episodes)) if i % 4 != 3]
     held_out = [i for i in range(len(episodes)) if i % 4 == 3]
     torch.manual_seed(seed)
     model = build_grasp_model("timesformer", "tiny", "tactile")
+    encoder = model.tactile_encoder
+    assert encoder is not None
     inputs = [model_inputs(e, model).tensors() for e in episodes]
-    pinch = torch.cat([x["pinch_tactile"] for x in inputs])  # type: ignore[misc]
-    slide = torch.cat([x["slide_tactile"] for x in inputs])  # type: ignore[misc]
+    pinch = torch.stack([x["pinch_tactile"][0] for x in inputs])  # type: ignore[index]
+    slide = torch.stack([x["slide_tactile"][0] for x in inputs])  # type: ignore[index]
     samples = [{"pinch_tactile": pinch[i], "slide_tactile": slide[i]} for i in train]
     set_input_centres(model, samples, torch.Generator().manual_seed(seed))  # type: ignore[arg-type]
-    thresholds = torch.tensor(CANDIDATES, dtype=torch.float32)
-    optimiser = torch.optim.Adam(model.parameters(), lr=3e-3)
+    read_out = torch.nn.Linear(encoder.embed_dim, max_depth.shape[-1])
+    optimiser = torch.optim.Adam([*encoder.parameters(), *read_out.parameters()], lr=5e-3)
     rng = np.random.default_rng(seed)
     model.train()
     for _ in range(STEPS):
         batch = torch.from_numpy(rng.choice(train, size=BATCH, replace=False))
-        logits = model.score_thresholds(model.embed(None, pinch[batch], None, slide[batch]), thresholds)
-        loss = torch.nn.functional.cross_entropy(logits.reshape(-1, 3), labels[batch].reshape(-1))
+        predicted = read_out(encoder(torch.cat([pinch[batch], slide[batch]])))
+        target = torch.cat([max_depth[batch, 0], max_depth[batch, 1]])
+        loss = torch.nn.functional.mse_loss(predicted, target)
         optimiser.zero_grad()
         loss.backward()
         optimiser.step()
     model.eval()
 
-    masses, areas, control, control_areas = [], [], [], []
+    # The project's own path first: rollout of the converted episode files.
+    in_place = []
     for i in held_out:
         rollouts = episode_rollout(model, episodes[i])
-        for name in ("pinch_tactile", "slide_tactile"):
-            result = rollouts[name]
-            depth = depths[i][f"{name.split('_')[0]}_depth"].astype(np.float32)
-            final_contact = depth[result.frame_indices[-1]] > CONTACT_DEPTH_PX
-            for k, index in enumerate(result.frame_indices):
-                contact = depth[index] > CONTACT_DEPTH_PX
-                pixels = pixel_attention(result.spatial[k], (200, 150))
-                if contact.any():
-                    masses.append(pixels[contact].sum())
-                    areas.append(contact.mean())
-                elif name == "pinch_tactile" and final_contact.any():
-                    control.append(pixels[final_contact].sum())
-                    control_areas.append(final_contact.mean())
-    assert len(masses) > 50 and len(control) > 5
-    return float(np.mean(masses) / np.mean(areas)), float(np.mean(control) / np.mean(control_areas))
+        in_place += [_mass_ratio(rollouts[name].spatial, masks[i][name]) for name in SEQUENCES]
+    moved, old_place = [], []
+    for i in held_out:
+        shifted = {
+            name: _shift_away_from_centre(x[i], masks[i][name])
+            for name, x in zip(SEQUENCES, (pinch, slide), strict=True)
+        }
+        maps = _spatial_maps(model, shifted["pinch_tactile"][0][None], shifted["slide_tactile"][0][None])
+        for name in SEQUENCES:
+            moved.append(_mass_ratio(maps[name][0], shifted[name][1]))
+            old_place.append(_mass_ratio(maps[name][0], masks[i][name]))
+    return float(np.mean(in_place)), float(np.mean(moved)), float(np.mean(old_place))
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="briefly trained tiny models keep near-uniform attention (ratio ~1.0)")
-def test_tactile_attention_mass_in_contact_exceeds_area_share(tmp_path: Path) -> None:
+def test_tactile_attention_mass_in_contact_exceeds_area_share_and_follows_it(tmp_path: Path) -> None:
     sim, out = tmp_path / "sim", tmp_path / "episodes"
     synthesize("fruit", sim, episodes=32, classes=["apple", "tomato"], seed=0, jobs=2, progress=False)
     convert_sources([sim], out, jobs=2, progress=False)
     truth = read_truth(sim)["episodes"]
     entries = read_manifest(out)
     episodes = [Episode.open(out / entry.path) for entry in entries]
-    depths = [read_depth_maps(sim, truth[entry.source]) for entry in entries]
-    labels = []
-    for entry in entries:
-        low, high = truth[entry.source]["safe_interval"]
-        high = np.inf if high is None else high
-        labels.append([0 if c < low else (2 if c > high else 1) for c in CANDIDATES])
-    target = torch.tensor(labels)
+    probe = build_grasp_model("timesformer", "tiny", "tactile")
+    masks, depths = [], []
+    for entry, episode in zip(entries, episodes, strict=True):
+        maps = read_depth_maps(sim, truth[entry.source])
+        chosen = model_inputs(episode, probe).frame_indices
+        per_sequence = {name: maps[f"{name.split('_')[0]}_depth"][list(chosen[name])] for name in SEQUENCES}
+        masks.append({name: d > CONTACT_DEPTH_PX for name, d in per_sequence.items()})
+        depths.append([per_sequence[name].reshape(len(chosen[name]), -1).max(axis=1) for name in SEQUENCES])
+    max_depth = torch.tensor(np.array(depths), dtype=torch.float32) / 4.0  # (grasps, 2, 8), ~unit scale
 
-    measured = [_train_and_measure(seed, episodes, depths, target) for seed in SEEDS]
-    ratios = [m[0] for m in measured]
-    controls = [m[1] for m in measured]
-    report = f"contact ratios {np.round(ratios, 3)}, pre-contact controls {np.round(controls, 3)}"
+    measured = np.array([_train_and_measure(seed, episodes, masks, max_depth) for seed in SEEDS])
+    ratio, moved, old_place = measured.mean(axis=0)
+    report = f"per seed (in place, moved, old place after the move):\n{np.round(measured, 3)}"
     # Over the seeds, the mass in the contact is well above its area share ...
-    assert np.mean(ratios) > 1.3, report
-    # ... and the same region before contact draws clearly less: it is the contact, not the place.
-    assert np.mean(ratios) > np.mean(controls) + 0.3, report
+    assert ratio > 1.5, report
+    # ... it stays so when the contact is moved two patches sideways ...
+    assert moved > 1.5, report
+    # ... and the place the contact left keeps less than the contact: it is the contact, not the place.
+    assert old_place < moved - 0.2, report
