@@ -45,6 +45,9 @@ ALLOCATOR_ENV: dict[str, str] = {
 
 Episode = tuple[Tensor, Tensor, Tensor, Tensor]
 
+FAST_TIMINGS = 5
+"""Timings of each fast way per reference timing."""
+
 
 def allocator_controlled() -> bool:
     """Whether this process started with `ALLOCATOR_ENV` set."""
@@ -278,19 +281,22 @@ def run_decision_bench(
         for i, episode in enumerate(timed):
             say(
                 f"episode {i + 1}/{len(timed)}: "
-                f"{repeats} x (reference, recompute-SDPA, vtlog fp32, vtlog bf16, bf16 autocast)"
+                f"{repeats} x (reference, recompute-SDPA, {FAST_TIMINGS} x (vtlog fp32, vtlog bf16, bf16 autocast))"
             )
             for _ in range(repeats):
                 t_ref, ref = _timed(partial(reference_scores, model, episode, thresholds), device)
                 t_rec, _ = _timed(partial(recompute_scores, model, episode, thresholds), device)
-                recompute_times.append(t_rec)
-                t32, out32 = _timed(partial(vtlog_scores, fast32, episode, thresholds), device)
-                t16, out16 = _timed(partial(vtlog_scores, fast16, episode, thresholds), device)
-                t_ac, _ = _timed(partial(autocast_scores, model, episode, thresholds), device)
                 ref_times.append(t_ref)
-                fp32_times.append(t32)
-                bf16_times.append(t16)
-                autocast_times.append(t_ac)
+                recompute_times.append(t_rec)
+                # The fast ways take ~1/50 of the reference: timed more often, interleaved, so
+                # one stall of the machine does not decide their median.
+                for _ in range(FAST_TIMINGS):
+                    t32, out32 = _timed(partial(vtlog_scores, fast32, episode, thresholds), device)
+                    t16, out16 = _timed(partial(vtlog_scores, fast16, episode, thresholds), device)
+                    t_ac, _ = _timed(partial(autocast_scores, model, episode, thresholds), device)
+                    fp32_times.append(t32)
+                    bf16_times.append(t16)
+                    autocast_times.append(t_ac)
             max_diff_fp32 = max(max_diff_fp32, float((ref - out32).abs().max()))
             max_diff_bf16 = max(max_diff_bf16, float((ref - out16.float()).abs().max()))
             ref_decision = decide(ref, CANDIDATE_THRESHOLDS)
@@ -349,7 +355,10 @@ def format_report(result: DecisionBenchResult, command: str) -> Iterator[str]:
         f"{CANDIDATE_THRESHOLDS[0]:g}..{CANDIDATE_THRESHOLDS[-1]:g}; device {r.device}, {r.threads} threads; "
         f"allocator {alloc if r.allocator_controlled else 'NOT controlled (timings less repeatable)'}"
     )
-    yield f"timed: {r.timed_episodes} episodes x {r.repeats} repeats (median per decision)"
+    yield (
+        f"timed: {r.timed_episodes} episodes x {r.repeats} repeats, the vtlog and autocast ways "
+        f"{FAST_TIMINGS} times per repeat (median per decision)"
+    )
     yield ""
     rows = [
         ("reference: network recomputed per candidate, fp32", r.reference_s, 1.0),

@@ -85,10 +85,14 @@ class _FastViViTBlock:
         if self.temporal_explicit:
             # The 8x8 softmax written out, in fp32: torch.softmax over rows of 8 costs more
             # than the matmuls around it (0.85 ms for 6400 rows), and fp32 rounds less.
-            scores = (tq[0] @ tq[1].transpose(-2, -1)).float().mul_(e**-0.5)
+            # q, k, v gathered into one contiguous (3, B*N, h, T, e) block first: matmuls on
+            # the strided views copied each operand (k transposed, in rows of 8) on their own.
+            packed = torch.empty(tq.shape, dtype=tq.dtype, device=tq.device)
+            packed.copy_(tq)
+            scores = (packed[0] @ packed[1].transpose(-2, -1)).float().mul_(e**-0.5)
             weights = scores.sub_(scores.amax(dim=-1, keepdim=True)).exp_()
             weights = weights.div_(weights.sum(dim=-1, keepdim=True)).to(self.dtype)
-            temporal = weights @ tq[2]
+            temporal = weights @ packed[2]
         else:
             temporal = F.scaled_dot_product_attention(tq[0], tq[1], tq[2])
         # (T*B, h, N, e) -> (T*B*N, D) and (B*N, h, T, e) -> (T*B*N, D); copies only where the layout needs one.
@@ -140,13 +144,15 @@ class _FastViViT(nn.Module):
         self.num_frames = encoder.num_frames
         self.embed_dim = encoder.embed_dim
         conv = encoder.patch_embed.proj
-        self.conv_weight = conv.weight.detach().to(dtype)
-        # The input centring folded into the bias: conv(x - m) + b = conv(x) + (b - W m).
+        # The patch embedding as one matmul on (T*B*N, C*ph*pw) patches: the input scale folded
+        # into the weight and the input centring into the bias, conv(s x - m) + b =
+        # (s W) x + (b - W m); 2x faster than the strided conv2d (2.4 vs 1.0 ms for 16 frames).
         weight32 = conv.weight.detach().float()
         centre = encoder.patch_embed.pixel_mean.detach().float()
         bias32 = torch.zeros(weight32.shape[0]) if conv.bias is None else conv.bias.detach().float()
-        self.conv_bias = (bias32 - weight32.sum(dim=(2, 3)) @ centre).to(dtype)
-        self.stride = conv.stride
+        self.patch_weight = (weight32.flatten(1) * PIXEL_SCALE).to(dtype)
+        self.patch_bias = (bias32 - weight32.sum(dim=(2, 3)) @ centre).to(dtype)
+        self.patch_size = (int(conv.kernel_size[0]), int(conv.kernel_size[1]))  # (ph, pw)
         # (1, 1, N, D) + (1, T, 1, D) -> frame-major (T, 1, N, D).
         self.position = (encoder.pos_embed + encoder.time_embed).detach().float().transpose(0, 1)
         self.blocks: list[_FastViViTBlock] = []
@@ -167,12 +173,15 @@ class _FastViViT(nn.Module):
         check_frames(frames, self.geometry, self.in_channels, self.num_frames)
         b, t, c, hh, ww = frames.shape
         d = self.embed_dim
-        # Frame-major images, so the patch tokens come out (T, B, N, D) without a reorder later.
-        images = torch.empty((t, b, c, hh, ww), dtype=self.dtype, device=frames.device)
-        images.copy_(frames.transpose(0, 1)).mul_(PIXEL_SCALE)
-        patches = F.conv2d(images.view(t * b, c, hh, ww), self.conv_weight, self.conv_bias, self.stride)
-        n = patches.shape[2] * patches.shape[3]
-        x = patches.flatten(2).transpose(1, 2).reshape(t, b, n, d).float()  # the fp32 residual stream
+        ph, pw = self.patch_size
+        gh, gw = hh // ph, ww // pw
+        # Frame-major patches (T, B, gh, gw, C, ph, pw) in one copy, so the tokens come out
+        # (T, B, N, D) with no reorder later (N row-major over the grid, as PatchEmbedding).
+        grid = frames.transpose(0, 1).reshape(t, b, c, gh, ph, gw, pw).permute(0, 1, 3, 5, 2, 4, 6)
+        patches = torch.empty(grid.shape, dtype=self.dtype, device=frames.device)
+        patches.copy_(grid)
+        tokens = F.linear(patches.view(t * b * gh * gw, c * ph * pw), self.patch_weight, self.patch_bias)
+        x = tokens.view(t, b, gh * gw, d).float()  # the fp32 residual stream
         x.add_(self.position)
         for block in self.blocks:
             x = block(x)
