@@ -144,14 +144,19 @@ class _FastViViT(nn.Module):
         self.num_frames = encoder.num_frames
         self.embed_dim = encoder.embed_dim
         conv = encoder.patch_embed.proj
-        # The patch embedding as one matmul on (T*B*N, C*ph*pw) patches: the input scale folded
-        # into the weight and the input centring into the bias, conv(s x - m) + b =
-        # (s W) x + (b - W m); 2x faster than the strided conv2d (2.4 vs 1.0 ms for 16 frames).
+        # The patch embedding as one matmul on (T*B*N, C*ph*pw) patches, 2x faster than the
+        # strided conv2d (2.4 vs 1.0 ms for 16 frames): conv(s x - m) + b = (s W)(x - m / s) + b.
+        # The centre is subtracted while the patches are gathered, in fp32, before any rounding:
+        # rounding raw pixels to bf16 and cancelling the centre after (in the bias) gave 2.6x
+        # the embedding error of everything else bf16 does (1.24% vs 0.47% of the spread across
+        # episodes, paper-size ViViT).
         weight32 = conv.weight.detach().float()
         centre = encoder.patch_embed.pixel_mean.detach().float()
-        bias32 = torch.zeros(weight32.shape[0]) if conv.bias is None else conv.bias.detach().float()
         self.patch_weight = (weight32.flatten(1) * PIXEL_SCALE).to(dtype)
-        self.patch_bias = (bias32 - weight32.sum(dim=(2, 3)) @ centre).to(dtype)
+        self.patch_centre = (centre / PIXEL_SCALE).view(
+            1, 1, 1, 1, -1, 1, 1
+        )  # over (T, B, gh, gw, C, ph, pw)
+        self.patch_bias = None if conv.bias is None else conv.bias.detach().to(dtype)
         self.patch_size = (int(conv.kernel_size[0]), int(conv.kernel_size[1]))  # (ph, pw)
         # (1, 1, N, D) + (1, T, 1, D) -> frame-major (T, 1, N, D).
         self.position = (encoder.pos_embed + encoder.time_embed).detach().float().transpose(0, 1)
@@ -179,7 +184,7 @@ class _FastViViT(nn.Module):
         # (T, B, N, D) with no reorder later (N row-major over the grid, as PatchEmbedding).
         grid = frames.transpose(0, 1).reshape(t, b, c, gh, ph, gw, pw).permute(0, 1, 3, 5, 2, 4, 6)
         patches = torch.empty(grid.shape, dtype=self.dtype, device=frames.device)
-        patches.copy_(grid)
+        torch.sub(grid, self.patch_centre, out=patches)  # computed in fp32, rounded once
         tokens = F.linear(patches.view(t * b * gh * gw, c * ph * pw), self.patch_weight, self.patch_bias)
         x = tokens.view(t, b, gh * gw, d).float()  # the fp32 residual stream
         x.add_(self.position)
