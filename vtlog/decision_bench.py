@@ -48,6 +48,9 @@ Episode = tuple[Tensor, Tensor, Tensor, Tensor]
 FAST_TIMINGS = 5
 """Timings of each fast way per reference timing."""
 
+ROUNDING_CALIBRATION_EPISODES = 2
+"""Episodes whose recorded inputs calibrate the bf16 weight rounding (vtlog.models.calibrated_rounding)."""
+
 
 def allocator_controlled() -> bool:
     """Whether this process started with `ALLOCATOR_ENV` set."""
@@ -205,6 +208,12 @@ class DecisionBenchResult:
     agree_fp32: int
     agree_bf16_timed: int
     agree_bf16: int
+    agree_bf16_nearest: int
+    """bf16 vs fp32 decisions with the weights rounded to the nearest bf16 value instead."""
+    max_diff_bf16_nearest: float
+    max_diff_bf16_agreement: float
+    """Largest |bf16 - fp32 logit| over the agreement episodes (calibrated rounding)."""
+    rounding_calibration_s: float
     class_mix: dict[str, float]
     no_decision: int
     distinct_decisions: int
@@ -255,14 +264,23 @@ def run_decision_bench(
 
     # Built before calibration: the head is shared with the model, so they see its calibrated bias.
     fast32 = InferenceModel(model, "fp32")
-    fast16 = InferenceModel(model, "bf16")
+    # bf16 weights rounded with error feedback on episodes of their own (neither timed nor
+    # compared), as `vtlog replay --precision bf16` does on its first episode; the plain
+    # nearest rounding is kept for comparison.
+    say(f"rounding the bf16 weights with error feedback on {ROUNDING_CALIBRATION_EPISODES} other episodes")
+    calibration = make_episodes(model, ROUNDING_CALIBRATION_EPISODES, seed + 2, device)
+    started = time.perf_counter()
+    fast16 = InferenceModel(model, "bf16", [_inputs(model, e) for e in calibration])
+    rounding_s = time.perf_counter() - started
+    nearest16 = InferenceModel(model, "bf16")
 
     timed = make_episodes(model, episodes, seed, device)
     extra = make_episodes(model, max(agreement_episodes - episodes, 0), seed + 1, device)
     with torch.inference_mode():
-        say(f"embedding {len(timed) + len(extra)} episodes for calibration and bf16 agreement")
+        say(f"embedding {len(timed) + len(extra)} episodes for the head's bias and bf16 agreement")
         fused32 = torch.cat([fast32.embed(*_inputs(model, e)) for e in [*timed, *extra]])
         fused16 = torch.cat([fast16.embed(*_inputs(model, e)) for e in [*timed, *extra]])
+        nearest_fused16 = torch.cat([nearest16.embed(*_inputs(model, e)) for e in [*timed, *extra]])
     class_mix = calibrate_head(model, fused32, thresholds)
 
     ref_times: list[float] = []
@@ -305,8 +323,10 @@ def run_decision_bench(
         # bf16 vs fp32 over more episodes: vtlog's fp32 way is checked equal to the reference above.
         logits32 = fast32.score_thresholds(fused32, thresholds)
         logits16 = fast16.score_thresholds(fused16, thresholds)
+        nearest_logits16 = nearest16.score_thresholds(nearest_fused16, thresholds)
     decisions32 = [decide(x, CANDIDATE_THRESHOLDS) for x in logits32]
     decisions16 = [decide(x, CANDIDATE_THRESHOLDS) for x in logits16]
+    nearest_decisions16 = [decide(x, CANDIDATE_THRESHOLDS) for x in nearest_logits16]
     dataset = None
     if dataset_episodes > 0 and device == "cpu" and family != "cnn_lstm":
         say(f"whole-dataset replay: {dataset_episodes} simulated episodes, fp32 and bf16")
@@ -333,6 +353,10 @@ def run_decision_bench(
         agree_fp32=agree_fp32,
         agree_bf16_timed=agree_bf16_timed,
         agree_bf16=sum(_same(a, b) for a, b in zip(decisions32, decisions16, strict=True)),
+        agree_bf16_nearest=sum(_same(a, b) for a, b in zip(decisions32, nearest_decisions16, strict=True)),
+        max_diff_bf16_nearest=float((nearest_logits16 - logits32).abs().max()),
+        max_diff_bf16_agreement=float((logits16 - logits32).abs().max()),
+        rounding_calibration_s=rounding_s,
         class_mix=class_mix,
         no_decision=sum(d is None for d in decisions32),
         distinct_decisions=len({d for d in decisions32 if d is not None}),
@@ -385,7 +409,13 @@ def format_report(result: DecisionBenchResult, command: str) -> Iterator[str]:
         f"fp32 {r.agree_fp32}/{r.timed_episodes}, bf16 {r.agree_bf16_timed}/{r.timed_episodes}"
     )
     pct = 100.0 * r.agree_bf16 / max(r.agreement_episodes, 1)
-    yield f"bf16 vs fp32 decisions over {r.agreement_episodes} episodes: {r.agree_bf16}/{r.agreement_episodes} ({pct:.1f}%)"
+    yield (
+        f"bf16 vs fp32 decisions over {r.agreement_episodes} episodes: {r.agree_bf16}/{r.agreement_episodes} "
+        f"({pct:.1f}%), largest |logit difference| {r.max_diff_bf16_agreement:.2e}; bf16 weights rounded with "
+        f"error feedback on {ROUNDING_CALIBRATION_EPISODES} other episodes ({r.rounding_calibration_s:.1f} s, once "
+        f"per model). With nearest rounding instead: {r.agree_bf16_nearest}/{r.agreement_episodes}, "
+        f"largest difference {r.max_diff_bf16_nearest:.2e}"
+    )
     if r.dataset is not None:
         d = r.dataset
         yield (

@@ -174,7 +174,12 @@ def sweep(
     device_type = "cuda" if next(model.parameters()).is_cuda else "cpu"
     candidates = torch.tensor(thresholds, dtype=torch.float32, device=next(model.parameters()).device)
     # bf16: bf16 encoder weights and activations, fp32 fusion and head (vtlog.models.inference).
-    fast = inference_model(model, "bf16" if precision == "bf16" else "fp32")
+    if precision == "bf16":
+        # Calibrated rounding (vtlog.models.calibrated_rounding) where this process has its
+        # calibration episode; the same episode in every worker, so --jobs does not change results.
+        fast = inference_model(model, "bf16", _WORKER.get("calibration", ()))
+    else:
+        fast = inference_model(model, "fp32")
     start = time.perf_counter()
     with torch.inference_mode():
         fused = fast.embed(
@@ -352,10 +357,34 @@ class _Job:
 _WORKER: dict[str, Any] = {}
 
 
-def _init_worker(checkpoint: Path, device: str, threads: int) -> None:
+ROUNDING_CALIBRATION_TRIES = 3
+"""Episodes tried, in order, for the one that calibrates the bf16 weight rounding."""
+
+
+def _init_worker(checkpoint: Path, device: str, threads: int, calibrate_on: Sequence[Path] = ()) -> None:
     tune_allocator()
     torch.set_num_threads(threads)
     _WORKER["model"], _WORKER["config"] = load_replay_model(checkpoint, device)
+    _WORKER["calibration"] = _calibration_inputs(_WORKER["model"], calibrate_on, device)
+
+
+def _calibration_inputs(
+    model: GraspOutcomeModel, candidates: Sequence[Path], device: str
+) -> list[tuple[torch.Tensor | None, ...]]:
+    """The inputs of the first candidate episode that loads (bf16 rounding calibration); none if
+    none loads (then bf16 weights are rounded to the nearest value, and the episode's own
+    replay reports what is wrong with it)."""
+    for path in candidates:
+        try:
+            episode = Episode.open(path)
+            check_input_sizes(episode, model)
+            inputs = _tensors(episode, model, device)
+        except (VtlogError, OSError):
+            continue
+        return [
+            (inputs["pinch_visual"], inputs["pinch_tactile"], inputs["slide_visual"], inputs["slide_tactile"])
+        ]
+    return []
 
 
 def _run_job(job: _Job, options: dict[str, Any]) -> EpisodeReplay | ReplayFailure:
@@ -396,7 +425,8 @@ def replay_episodes(
     options = {"checkpoint": checkpoint_path, "thresholds": thresholds, "rule": rule, "margin": margin,
                "precision": precision, "overwrite": overwrite}  # fmt: skip
     start = time.perf_counter()
-    results = list(_run_all(jobs_list, options, checkpoint_path, device, jobs, progress))
+    calibrate_on = [job.path for job in jobs_list[:ROUNDING_CALIBRATION_TRIES]] if precision == "bf16" else []
+    results = list(_run_all(jobs_list, options, checkpoint_path, device, jobs, progress, calibrate_on))
     wall = time.perf_counter() - start
     _attach_source_roots([r for r in results if isinstance(r, EpisodeReplay)], data)
     return ReplayResult(
@@ -419,21 +449,27 @@ def load_checkpoint_family(path: Path) -> str:
 
 
 def _run_all(
-    jobs_list: list[_Job], options: dict[str, Any], checkpoint: Path, device: str, jobs: int, progress: bool
+    jobs_list: list[_Job],
+    options: dict[str, Any],
+    checkpoint: Path,
+    device: str,
+    jobs: int,
+    progress: bool,
+    calibrate_on: Sequence[Path] = (),
 ) -> Iterator[EpisodeReplay | ReplayFailure]:
     from tqdm import tqdm
 
     bar = tqdm(total=len(jobs_list), desc="replay", unit="episode", disable=not progress)
     try:
         if jobs <= 1:
-            _init_worker(checkpoint, device, torch.get_num_threads())
+            _init_worker(checkpoint, device, torch.get_num_threads(), calibrate_on)
             for job in jobs_list:
                 yield _run_job(job, options)
                 bar.update()
             return
         threads = max(1, (os.cpu_count() or 1) // jobs)
         with ProcessPoolExecutor(
-            jobs, initializer=_init_worker, initargs=(checkpoint, device, threads)
+            jobs, initializer=_init_worker, initargs=(checkpoint, device, threads, calibrate_on)
         ) as pool:
             for result in pool.map(_run_job, jobs_list, [options] * len(jobs_list)):
                 yield result

@@ -154,3 +154,30 @@ def test_replay_cli_report(checkpoint: Path, episodes: Path, tmp_path: Path) -> 
     assert "| apple | 3 |" in report
     lines = (out / "decisions.csv").read_text().splitlines()
     assert len(lines) == 4 and lines[0].startswith("episode_id,object_class")
+
+
+def test_bf16_replay_calibrates_on_the_first_loadable_episode_whatever_the_jobs(
+    checkpoint: Path, episodes: Path, tmp_path: Path
+) -> None:
+    import vtlog.replay as replay
+
+    def run(jobs: int) -> list[list[list[float]]]:
+        result = replay_episodes(
+            [episodes], model=str(checkpoint), out_dir=None, thresholds=CANDIDATES,
+            precision="bf16", jobs=jobs, progress=False,
+        )  # fmt: skip
+        return [e.probabilities for e in sorted(result.episodes, key=lambda e: e.episode)]
+
+    one = run(1)
+    assert len(replay._WORKER["calibration"]) == 1  # this process calibrated on one episode
+    # Every worker calibrates on the same (first) episode, so the split does not change a bit.
+    assert run(2) == one
+    # Bad candidates are passed over; with none that loads, bf16 falls back to nearest rounding.
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    write_test_episode(bad / "short.mcap", frames_per_phase=12, with_depth=False)
+    (bad / "broken.mcap").write_bytes((episodes / "ep0.mcap").read_bytes()[:5000])
+    model = replay._WORKER["model"]
+    assert replay._calibration_inputs(model, [bad / "broken.mcap", bad / "short.mcap"], "cpu") == []
+    picked = replay._calibration_inputs(model, [bad / "broken.mcap", episodes / "ep1.mcap"], "cpu")
+    assert len(picked) == 1 and picked[0][1] is not None

@@ -21,7 +21,9 @@ from __future__ import annotations
 import copy
 import functools
 import weakref
+from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
 from typing import Literal
 
 import torch
@@ -29,6 +31,7 @@ import torch.nn.functional as F  # noqa: N812
 from torch import Tensor, nn
 
 from vtlog.models.attention import PIXEL_SCALE, SequenceEncoder, check_frames
+from vtlog.models.calibrated_rounding import SecondMoments, round_with_error_feedback
 from vtlog.models.errors import ModelInputError
 from vtlog.models.grasp_model import GraspOutcomeModel, pinch_and_slide
 from vtlog.models.vivit import FactorisedBlock, ViViTEncoder
@@ -38,10 +41,30 @@ PRECISIONS: tuple[Precision, ...] = ("fp32", "bf16")
 _DTYPES: dict[Precision, torch.dtype] = {"fp32": torch.float32, "bf16": torch.bfloat16}
 
 
+@dataclass
+class _BlockMoments:
+    """Second moments of the inputs of one block's four matmuls (see calibrated_rounding)."""
+
+    qkv: SecondMoments
+    proj: SecondMoments  # spatial | temporal attention outputs side by side (2D)
+    fc1: SecondMoments
+    fc2: SecondMoments
+
+    @classmethod
+    def empty(cls, block: FactorisedBlock) -> _BlockMoments:
+        dim = block.attn.qkv_spatial.in_features
+        hidden = block.mlp.fc1.out_features
+        return cls(SecondMoments(dim), SecondMoments(2 * dim), SecondMoments(dim), SecondMoments(hidden))
+
+
 class _FastViViTBlock:
     """One factorised ViViT block's weights, laid out for the frame-major forward."""
 
-    def __init__(self, block: FactorisedBlock, dtype: torch.dtype) -> None:
+    def __init__(
+        self, block: FactorisedBlock, dtype: torch.dtype, moments: _BlockMoments | None = None
+    ) -> None:
+        """`moments`: the block's recorded input moments; given (and `dtype` is not fp32), the
+        matmul weights are rounded with error feedback instead of to the nearest value."""
         attn = block.attn
         dim = attn.qkv_spatial.in_features
 
@@ -57,26 +80,40 @@ class _FastViViTBlock:
         # and attention inputs are rounded to `dtype`, so bf16 decisions track fp32 ones.
         self.attn_norm = (fp32(block.attn_norm.weight), fp32(block.attn_norm.bias), block.attn_norm.eps)
         # One matmul for both branches: rows [0, 3D) are spatial q,k,v, rows [3D, 6D) temporal.
-        self.qkv = cast(torch.cat([attn.qkv_spatial.weight, attn.qkv_temporal.weight]))
-        self.proj_spatial = cast(attn.proj.weight[:, :dim])
-        self.proj_temporal_t = cast(attn.proj.weight[:, dim:]).t()
+        qkv = torch.cat([attn.qkv_spatial.weight, attn.qkv_temporal.weight])
+        proj, fc1, fc2 = attn.proj.weight, block.mlp.fc1.weight, block.mlp.fc2.weight
+        if moments is not None and dtype != torch.float32:
+
+            def cast_weight(w: Tensor, m: SecondMoments) -> Tensor:
+                return round_with_error_feedback(w, m.matrix(), dtype).contiguous()
+
+            qkv_w, proj_w = cast_weight(qkv, moments.qkv), cast_weight(proj, moments.proj)
+            fc1_w, fc2_w = cast_weight(fc1, moments.fc1), cast_weight(fc2, moments.fc2)
+        else:
+            qkv_w, proj_w, fc1_w, fc2_w = cast(qkv), cast(proj), cast(fc1), cast(fc2)
+        self.qkv = qkv_w
+        self.proj_spatial = proj_w[:, :dim].contiguous()
+        self.proj_temporal_t = proj_w[:, dim:].contiguous().t()
         self.proj_bias = cast(attn.proj.bias)
         self.mlp_norm = (fp32(block.mlp_norm.weight), fp32(block.mlp_norm.bias), block.mlp_norm.eps)
-        self.fc1 = (cast(block.mlp.fc1.weight), cast(block.mlp.fc1.bias))
-        self.fc2 = (cast(block.mlp.fc2.weight), cast(block.mlp.fc2.bias))
+        self.fc1 = (fc1_w, cast(block.mlp.fc1.bias))
+        self.fc2 = (fc2_w, cast(block.mlp.fc2.bias))
         # For 8-frame temporal attention the explicit product beats the fused kernel in bf16 (not fp32).
         self.temporal_explicit = dtype == torch.bfloat16
         # In bf16, oneDNN's linear with a GELU post-op (exact erf GELU on the fp32 accumulator)
         # replaces linear + a separate GELU pass: 2.3x faster on one thread for the MLP's first half.
         self.fused_gelu = dtype == torch.bfloat16 and _onednn_linear_gelu_works()
 
-    def __call__(self, x: Tensor) -> Tensor:
-        """fp32 tokens (T, B, N, D) -> (T, B, N, D), contiguous in and out."""
+    def __call__(self, x: Tensor, moments: _BlockMoments | None = None) -> Tensor:
+        """fp32 tokens (T, B, N, D) -> (T, B, N, D), contiguous in and out; `moments`, if given,
+        accumulates the inputs of the four matmuls (for calibrated rounding)."""
         t, b, n, d = x.shape
         h = self.heads
         e = d // h
         w, bias, eps = self.attn_norm
         normed = F.layer_norm(x, (d,), w, bias, eps).to(self.dtype)
+        if moments is not None:
+            moments.qkv.add(normed)
         qkv = F.linear(normed, self.qkv).view(t, b, n, 2, 3, h, e)
         # Spatial: batch (T*B), tokens N; temporal: batch (B*N), tokens T. Both are plain views.
         s = qkv[:, :, :, 0].reshape(t * b, n, 3, h, e).permute(2, 0, 3, 1, 4)
@@ -98,6 +135,8 @@ class _FastViViTBlock:
         # (T*B, h, N, e) -> (T*B*N, D) and (B*N, h, T, e) -> (T*B*N, D); copies only where the layout needs one.
         spatial_tokens = spatial.transpose(1, 2).reshape(t * b * n, d)
         temporal_tokens = temporal.permute(2, 0, 1, 3).reshape(t * b * n, d)
+        if moments is not None:
+            moments.proj.add(torch.cat([spatial_tokens, temporal_tokens], dim=-1))
         out = F.linear(spatial_tokens, self.proj_spatial, self.proj_bias)
         out.addmm_(temporal_tokens, self.proj_temporal_t)
         x = x.add_(out.view(t, b, n, d))  # x is this forward's own buffer (see _FastViViT)
@@ -107,6 +146,9 @@ class _FastViViTBlock:
             hidden = _onednn_linear_gelu(normed.view(t * b * n, d), *self.fc1).view(t, b, n, -1)
         else:
             hidden = F.gelu(F.linear(normed, *self.fc1))
+        if moments is not None:
+            moments.fc1.add(normed)
+            moments.fc2.add(hidden)
         return x.add_(F.linear(hidden, *self.fc2))
 
 
@@ -136,9 +178,18 @@ def _onednn_linear_gelu_works() -> bool:
 class _FastViViT(nn.Module):
     """A ViViT encoder's inference forward on frame-major tokens; same function as `ViViTEncoder`."""
 
-    def __init__(self, encoder: ViViTEncoder, dtype: torch.dtype) -> None:
+    def __init__(self, encoder: ViViTEncoder, dtype: torch.dtype, calibration: Sequence[Tensor] = ()) -> None:
+        """`calibration`: frame batches (B, T, C, H, W) the encoder will see; given (and `dtype`
+        is not fp32), the blocks' weights are rounded with error feedback on the inputs an fp32
+        pass over them records (vtlog.models.calibrated_rounding), else to the nearest value."""
         super().__init__()
         self.dtype = dtype
+        moments: list[_BlockMoments] | None = None
+        if calibration and dtype != torch.float32:
+            reference = _FastViViT(encoder, torch.float32)
+            moments = [_BlockMoments.empty(block) for block in encoder.blocks]  # type: ignore[arg-type]
+            for frames in calibration:
+                reference(frames, moments)
         self.geometry = encoder.geometry
         self.in_channels = encoder.in_channels
         self.num_frames = encoder.num_frames
@@ -166,15 +217,18 @@ class _FastViViT(nn.Module):
                 raise ModelInputError(
                     f"ViViT fast path expects factorised blocks, got {type(block).__name__}"
                 )
-            self.blocks.append(_FastViViTBlock(block, dtype))
+            self.blocks.append(
+                _FastViViTBlock(block, dtype, None if moments is None else moments[len(self.blocks)])
+            )
         self.norm = (
             encoder.norm.weight.detach().float(),
             encoder.norm.bias.detach().float(),
             encoder.norm.eps,
         )
 
-    def forward(self, frames: Tensor) -> Tensor:
-        """(B, T, C, H, W) raw 0..255 pixels -> mean-pooled embedding (B, D) in fp32."""
+    def forward(self, frames: Tensor, moments: list[_BlockMoments] | None = None) -> Tensor:
+        """(B, T, C, H, W) raw 0..255 pixels -> mean-pooled embedding (B, D) in fp32; `moments`
+        (one per block), if given, accumulates every block's matmul inputs."""
         check_frames(frames, self.geometry, self.in_channels, self.num_frames)
         b, t, c, hh, ww = frames.shape
         d = self.embed_dim
@@ -188,8 +242,8 @@ class _FastViViT(nn.Module):
         tokens = F.linear(patches.view(t * b * gh * gw, c * ph * pw), self.patch_weight, self.patch_bias)
         x = tokens.view(t, b, gh * gw, d).float()  # the fp32 residual stream
         x.add_(self.position)
-        for block in self.blocks:
-            x = block(x)
+        for index, block in enumerate(self.blocks):
+            x = block(x, None if moments is None else moments[index])
         w, bias, eps = self.norm
         return F.layer_norm(x, (d,), w, bias, eps).mean(dim=(0, 2))
 
@@ -208,11 +262,13 @@ class _CastEncoder(nn.Module):
         return out.float()
 
 
-def _fast_encoder(encoder: SequenceEncoder | None, dtype: torch.dtype) -> nn.Module | None:
+def _fast_encoder(
+    encoder: SequenceEncoder | None, dtype: torch.dtype, calibration: Sequence[Tensor] = ()
+) -> nn.Module | None:
     if encoder is None:
         return None
     if isinstance(encoder, ViViTEncoder):
-        return _FastViViT(encoder, dtype)
+        return _FastViViT(encoder, dtype, calibration)
     return _CastEncoder(encoder, dtype)
 
 
@@ -222,17 +278,45 @@ class InferenceModel:
     fp32 computes the model's function up to float rounding (same decisions); bf16 rounds the
     encoders to bf16 (weights and activations) and keeps the fusion and threshold head in fp32.
     The encoder weights are captured at construction.
+
+    `calibration`: a few episodes' inputs, each (pinch_visual, pinch_tactile, slide_visual,
+    slide_tactile) as `embed` takes them. With bf16, the ViViT encoders' weights are then
+    rounded with error feedback on the inputs an fp32 pass over these episodes records
+    (vtlog.models.calibrated_rounding): same speed, about 2.5x less bf16 error. Without it,
+    and for other families, weights are rounded to the nearest bf16 value.
     """
 
-    def __init__(self, model: GraspOutcomeModel, precision: Precision = "fp32") -> None:
+    def __init__(
+        self,
+        model: GraspOutcomeModel,
+        precision: Precision = "fp32",
+        calibration: Sequence[tuple[Tensor | None, Tensor | None, Tensor | None, Tensor | None]] = (),
+    ) -> None:
         if precision not in PRECISIONS:
             raise ModelInputError(f"unknown precision {precision!r}; use one of {', '.join(PRECISIONS)}")
         self.model = model
         self.precision: Precision = precision
         dtype = _DTYPES[precision]
+        modality = model.spec.modality
         with torch.no_grad():
-            self.visual = _fast_encoder(model.visual_encoder, dtype)
-            self.tactile = _fast_encoder(model.tactile_encoder, dtype)
+            visual = (
+                [pinch_and_slide(modality, "visual", e[0], e[2]) for e in calibration]
+                if model.visual_encoder
+                else []
+            )
+            tactile = (
+                [pinch_and_slide(modality, "tactile", e[1], e[3]) for e in calibration]
+                if model.tactile_encoder
+                else []
+            )
+            self.visual = _fast_encoder(model.visual_encoder, dtype, visual)
+            self.tactile = _fast_encoder(model.tactile_encoder, dtype, tactile)
+        self.calibrated = (
+            bool(calibration)
+            and precision != "fp32"
+            and any(isinstance(e, _FastViViT) for e in (self.visual, self.tactile))
+        )
+        """Whether bf16 weights were rounded with error feedback on calibration inputs (ViViT only)."""
         self.parallel_encoders = precision == "bf16"
         """Run the visual and tactile encoders side by side, one thread each (CPU, bf16)."""
         self._pool: ThreadPoolExecutor | None = None
@@ -291,7 +375,8 @@ class InferenceModel:
         return next(self.model.parameters()).device.type
 
 
-_CACHE: weakref.WeakKeyDictionary[GraspOutcomeModel, dict[Precision, tuple[tuple[int, ...], InferenceModel]]]
+_CacheKey = tuple[Precision, bool]
+_CACHE: weakref.WeakKeyDictionary[GraspOutcomeModel, dict[_CacheKey, tuple[tuple[int, ...], InferenceModel]]]
 _CACHE = weakref.WeakKeyDictionary()
 
 
@@ -300,12 +385,19 @@ def _weights_state(model: GraspOutcomeModel) -> tuple[int, ...]:
     return tuple(v for p in model.parameters() for v in (p.data_ptr(), p._version))
 
 
-def inference_model(model: GraspOutcomeModel, precision: Precision = "fp32") -> InferenceModel:
-    """The InferenceModel of `model` at `precision`, reused while the model's weights are unchanged."""
+def inference_model(
+    model: GraspOutcomeModel,
+    precision: Precision = "fp32",
+    calibration: Sequence[tuple[Tensor | None, Tensor | None, Tensor | None, Tensor | None]] = (),
+) -> InferenceModel:
+    """The InferenceModel of `model` at `precision`, reused while the model's weights are unchanged.
+    A calibrated bf16 one (see InferenceModel) is kept apart from a plain one; the calibration
+    inputs of its first call are the ones used while it is reused."""
     state = _weights_state(model)
     per_model = _CACHE.setdefault(model, {})
-    cached = per_model.get(precision)
+    key: _CacheKey = (precision, bool(calibration) and precision != "fp32")
+    cached = per_model.get(key)
     if cached is None or cached[0] != state:
-        cached = (state, InferenceModel(model, precision))
-        per_model[precision] = cached
+        cached = (state, InferenceModel(model, precision, calibration))
+        per_model[key] = cached
     return cached[1]
