@@ -35,6 +35,7 @@ from vtlog.decision import paper_rule
 from vtlog.models import GraspOutcomeModel, build_grasp_model
 from vtlog.models.inference import InferenceModel
 from vtlog.models.presets import GRASP_CLASS_NAMES, Family
+from vtlog.replay import ROUNDING_CALIBRATION_EPISODES
 
 CANDIDATE_THRESHOLDS: tuple[float, ...] = tuple(float(t) for t in range(4, 17))
 # 32 MiB is glibc's largest mmap threshold; a huge trim threshold keeps freed memory mapped.
@@ -47,9 +48,6 @@ Episode = tuple[Tensor, Tensor, Tensor, Tensor]
 
 FAST_TIMINGS = 5
 """Timings of each fast way per reference timing."""
-
-ROUNDING_CALIBRATION_EPISODES = 2
-"""Episodes whose recorded inputs calibrate the bf16 weight rounding (vtlog.models.calibrated_rounding)."""
 
 
 def allocator_controlled() -> bool:
@@ -265,7 +263,7 @@ def run_decision_bench(
     # Built before calibration: the head is shared with the model, so they see its calibrated bias.
     fast32 = InferenceModel(model, "fp32")
     # bf16 weights rounded with error feedback on episodes of their own (neither timed nor
-    # compared), as `vtlog replay --precision bf16` does on its first episode; the plain
+    # compared), as `vtlog replay --precision bf16` does on its first episodes; the plain
     # nearest rounding is kept for comparison.
     say(f"rounding the bf16 weights with error feedback on {ROUNDING_CALIBRATION_EPISODES} other episodes")
     calibration = make_episodes(model, ROUNDING_CALIBRATION_EPISODES, seed + 2, device)
@@ -421,6 +419,7 @@ def format_report(result: DecisionBenchResult, command: str) -> Iterator[str]:
         yield (
             f"whole-dataset `vtlog replay` ({d.episodes} simulated episodes, one process, all I/O included): "
             f"fp32 {d.fp32_episodes_per_s:.2f} episodes/s, bf16 {d.bf16_episodes_per_s:.2f} episodes/s "
+            "(bf16 including its one-off weight calibration) "
             f"(the reference way's decision alone: {1.0 / r.reference_s:.3f} episodes/s)"
         )
     mix = ", ".join(f"{k} {100 * v:.0f}%" for k, v in r.class_mix.items())

@@ -357,8 +357,10 @@ class _Job:
 _WORKER: dict[str, Any] = {}
 
 
-ROUNDING_CALIBRATION_TRIES = 3
-"""Episodes tried, in order, for the one that calibrates the bf16 weight rounding."""
+ROUNDING_CALIBRATION_EPISODES = 4
+"""Episodes (the run's first ones that load) whose inputs calibrate the bf16 weight rounding:
+paper-size ViViT, 100 other episodes: 98-99/100 bf16 decisions equal to fp32 with 2, 100/100
+with 4 or 8 (vtlog.decision_bench; ~9 s once per worker with 4)."""
 
 
 def _init_worker(checkpoint: Path, device: str, threads: int, calibrate_on: Sequence[Path] = ()) -> None:
@@ -371,9 +373,10 @@ def _init_worker(checkpoint: Path, device: str, threads: int, calibrate_on: Sequ
 def _calibration_inputs(
     model: GraspOutcomeModel, candidates: Sequence[Path], device: str
 ) -> list[tuple[torch.Tensor | None, ...]]:
-    """The inputs of the first candidate episode that loads (bf16 rounding calibration); none if
-    none loads (then bf16 weights are rounded to the nearest value, and the episode's own
-    replay reports what is wrong with it)."""
+    """The inputs of the first `ROUNDING_CALIBRATION_EPISODES` candidate episodes that load (bf16
+    rounding calibration); none if none loads (then bf16 weights are rounded to the nearest
+    value; an episode's own replay reports what is wrong with it)."""
+    found: list[tuple[torch.Tensor | None, ...]] = []
     for path in candidates:
         try:
             episode = Episode.open(path)
@@ -381,10 +384,11 @@ def _calibration_inputs(
             inputs = _tensors(episode, model, device)
         except (VtlogError, OSError):
             continue
-        return [
-            (inputs["pinch_visual"], inputs["pinch_tactile"], inputs["slide_visual"], inputs["slide_tactile"])
-        ]
-    return []
+        names = ("pinch_visual", "pinch_tactile", "slide_visual", "slide_tactile")
+        found.append(tuple(inputs[name] for name in names))
+        if len(found) == ROUNDING_CALIBRATION_EPISODES:
+            break
+    return found
 
 
 def _run_job(job: _Job, options: dict[str, Any]) -> EpisodeReplay | ReplayFailure:
@@ -425,7 +429,9 @@ def replay_episodes(
     options = {"checkpoint": checkpoint_path, "thresholds": thresholds, "rule": rule, "margin": margin,
                "precision": precision, "overwrite": overwrite}  # fmt: skip
     start = time.perf_counter()
-    calibrate_on = [job.path for job in jobs_list[:ROUNDING_CALIBRATION_TRIES]] if precision == "bf16" else []
+    # The same calibration episodes in every worker, so --jobs does not change bf16 results.
+    tried = 2 * ROUNDING_CALIBRATION_EPISODES
+    calibrate_on = [job.path for job in jobs_list[:tried]] if precision == "bf16" else []
     results = list(_run_all(jobs_list, options, checkpoint_path, device, jobs, progress, calibrate_on))
     wall = time.perf_counter() - start
     _attach_source_roots([r for r in results if isinstance(r, EpisodeReplay)], data)

@@ -156,7 +156,7 @@ def test_replay_cli_report(checkpoint: Path, episodes: Path, tmp_path: Path) -> 
     assert len(lines) == 4 and lines[0].startswith("episode_id,object_class")
 
 
-def test_bf16_replay_calibrates_on_the_first_loadable_episode_whatever_the_jobs(
+def test_bf16_replay_calibrates_on_the_first_loadable_episodes_whatever_the_jobs(
     checkpoint: Path, episodes: Path, tmp_path: Path
 ) -> None:
     import vtlog.replay as replay
@@ -169,8 +169,8 @@ def test_bf16_replay_calibrates_on_the_first_loadable_episode_whatever_the_jobs(
         return [e.probabilities for e in sorted(result.episodes, key=lambda e: e.episode)]
 
     one = run(1)
-    assert len(replay._WORKER["calibration"]) == 1  # this process calibrated on one episode
-    # Every worker calibrates on the same (first) episode, so the split does not change a bit.
+    assert len(replay._WORKER["calibration"]) == 3  # this process calibrated on the 3 episodes
+    # Every worker calibrates on the same (first) episodes, so the split does not change a bit.
     assert run(2) == one
     # Bad candidates are passed over; with none that loads, bf16 falls back to nearest rounding.
     bad = tmp_path / "bad"

@@ -18,10 +18,11 @@ training, and again if the model's weights change.
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import functools
 import weakref
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Literal
@@ -175,6 +176,28 @@ def _onednn_linear_gelu_works() -> bool:
         return False
 
 
+@contextlib.contextmanager
+def _one_thread() -> Iterator[None]:
+    """Calibration runs on one thread: the rounding is discontinuous, so the last bits of its
+    sums must not depend on how many threads added them (replay workers run with fewer threads
+    than a single process, and must round alike)."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _record_moments(encoder: ViViTEncoder, calibration: Sequence[Tensor]) -> list[_BlockMoments]:
+    """Every block's matmul-input moments over an fp32 pass on the calibration frames."""
+    reference = _FastViViT(encoder, torch.float32)
+    moments = [_BlockMoments.empty(block) for block in encoder.blocks]  # type: ignore[arg-type]
+    for frames in calibration:
+        reference(frames, moments)
+    return moments
+
+
 class _FastViViT(nn.Module):
     """A ViViT encoder's inference forward on frame-major tokens; same function as `ViViTEncoder`."""
 
@@ -184,12 +207,12 @@ class _FastViViT(nn.Module):
         pass over them records (vtlog.models.calibrated_rounding), else to the nearest value."""
         super().__init__()
         self.dtype = dtype
-        moments: list[_BlockMoments] | None = None
-        if calibration and dtype != torch.float32:
-            reference = _FastViViT(encoder, torch.float32)
-            moments = [_BlockMoments.empty(block) for block in encoder.blocks]  # type: ignore[arg-type]
-            for frames in calibration:
-                reference(frames, moments)
+        calibrate = bool(calibration) and dtype != torch.float32
+        with _one_thread() if calibrate else contextlib.nullcontext():
+            self._build(encoder, dtype, _record_moments(encoder, calibration) if calibrate else None)
+
+    def _build(self, encoder: ViViTEncoder, dtype: torch.dtype, moments: list[_BlockMoments] | None) -> None:
+        """The weights of the fast forward (blocks rounded with `moments` where given)."""
         self.geometry = encoder.geometry
         self.in_channels = encoder.in_channels
         self.num_frames = encoder.num_frames
@@ -204,9 +227,8 @@ class _FastViViT(nn.Module):
         weight32 = conv.weight.detach().float()
         centre = encoder.patch_embed.pixel_mean.detach().float()
         self.patch_weight = (weight32.flatten(1) * PIXEL_SCALE).to(dtype)
-        self.patch_centre = (centre / PIXEL_SCALE).view(
-            1, 1, 1, 1, -1, 1, 1
-        )  # over (T, B, gh, gw, C, ph, pw)
+        # Broadcast over the gathered patches (T, B, gh, gw, C, ph, pw).
+        self.patch_centre = (centre / PIXEL_SCALE).view(1, 1, 1, 1, -1, 1, 1)
         self.patch_bias = None if conv.bias is None else conv.bias.detach().to(dtype)
         self.patch_size = (int(conv.kernel_size[0]), int(conv.kernel_size[1]))  # (ph, pw)
         # (1, 1, N, D) + (1, T, 1, D) -> frame-major (T, 1, N, D).
