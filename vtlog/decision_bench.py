@@ -416,11 +416,14 @@ def format_report(result: DecisionBenchResult, command: str) -> Iterator[str]:
     )
     if r.dataset is not None:
         d = r.dataset
+        # The bf16 run starts with its weight calibration, which costs about what the bench's took.
+        bf16_s = d.episodes / d.bf16_episodes_per_s
+        after = d.episodes / max(bf16_s - r.rounding_calibration_s, 1e-9)
         yield (
             f"whole-dataset `vtlog replay` ({d.episodes} simulated episodes, one process, all I/O included): "
-            f"fp32 {d.fp32_episodes_per_s:.2f} episodes/s, bf16 {d.bf16_episodes_per_s:.2f} episodes/s "
-            "(bf16 including its one-off weight calibration) "
-            f"(the reference way's decision alone: {1.0 / r.reference_s:.3f} episodes/s)"
+            f"fp32 {d.fp32_episodes_per_s:.2f} episodes/s, bf16 {d.bf16_episodes_per_s:.2f} episodes/s including "
+            f"its one-off weight calibration (about {after:.2f} episodes/s after it); "
+            f"the reference way's decision alone: {1.0 / r.reference_s:.3f} episodes/s"
         )
     mix = ", ".join(f"{k} {100 * v:.0f}%" for k, v in r.class_mix.items())
     yield (
