@@ -96,6 +96,8 @@ class ReplayResult:
     wall_s: float
     precision: str
     device: str
+    bf16_calibration: list[str] = field(default_factory=list)
+    """Episodes whose inputs calibrated the bf16 weight rounding (empty: nearest rounding)."""
 
 
 # -- finding the model -------------------------------------------------------------------------
@@ -367,7 +369,9 @@ def _init_worker(checkpoint: Path, device: str, threads: int, calibrate_on: Sequ
     tune_allocator()
     torch.set_num_threads(threads)
     _WORKER["model"], _WORKER["config"] = load_replay_model(checkpoint, device)
-    _WORKER["calibration"] = _calibration_inputs(_WORKER["model"], calibrate_on, device)
+    found = _calibration_episodes(_WORKER["model"], calibrate_on, device)
+    _WORKER["calibration"] = [inputs for _, inputs in found]
+    _WORKER["calibration_paths"] = [path for path, _ in found]
 
 
 def _calibration_inputs(
@@ -376,7 +380,13 @@ def _calibration_inputs(
     """The inputs of the first `ROUNDING_CALIBRATION_EPISODES` candidate episodes that load (bf16
     rounding calibration); none if none loads (then bf16 weights are rounded to the nearest
     value; an episode's own replay reports what is wrong with it)."""
-    found: list[tuple[torch.Tensor | None, ...]] = []
+    return [inputs for _, inputs in _calibration_episodes(model, candidates, device)]
+
+
+def _calibration_episodes(
+    model: GraspOutcomeModel, candidates: Sequence[Path], device: str
+) -> list[tuple[Path, tuple[torch.Tensor | None, ...]]]:
+    found: list[tuple[Path, tuple[torch.Tensor | None, ...]]] = []
     for path in candidates:
         try:
             episode = Episode.open(path)
@@ -385,7 +395,7 @@ def _calibration_inputs(
         except (VtlogError, OSError):
             continue
         names = ("pinch_visual", "pinch_tactile", "slide_visual", "slide_tactile")
-        found.append(tuple(inputs[name] for name in names))
+        found.append((path, tuple(inputs[name] for name in names)))
         if len(found) == ROUNDING_CALIBRATION_EPISODES:
             break
     return found
@@ -421,7 +431,7 @@ def replay_episodes(
     if precision not in ("fp32", "bf16"):
         raise VtlogError(f"unknown precision {precision!r}; use fp32 or bf16")
     checkpoint_path = resolve_checkpoint(model, checkpoint)
-    load_replay_model(checkpoint_path, device)  # fail fast, before any work, on a bad checkpoint
+    loaded, _ = load_replay_model(checkpoint_path, device)  # fail fast, before any work, on a bad checkpoint
     jobs_list = [
         _Job(path, base, None if out_dir is None else out_dir / "episodes" / path.relative_to(base))
         for path, base in find_episodes(data)
@@ -433,6 +443,12 @@ def replay_episodes(
     tried = 2 * ROUNDING_CALIBRATION_EPISODES
     calibrate_on = [job.path for job in jobs_list[:tried]] if precision == "bf16" else []
     results = list(_run_all(jobs_list, options, checkpoint_path, device, jobs, progress, calibrate_on))
+    calibrated_on: list[str] = []
+    if calibrate_on and loaded.spec.family == "vivit":  # the family whose bf16 rounding is calibrated
+        if jobs <= 1:
+            calibrated_on = [str(path) for path in _WORKER["calibration_paths"]]
+        else:  # the workers picked the same episodes (the first that load): found again, to name them
+            calibrated_on = [str(path) for path, _ in _calibration_episodes(loaded, calibrate_on, "cpu")]
     wall = time.perf_counter() - start
     _attach_source_roots([r for r in results if isinstance(r, EpisodeReplay)], data)
     return ReplayResult(
@@ -445,6 +461,7 @@ def replay_episodes(
         wall_s=wall,
         precision=precision,
         device=device,
+        bf16_calibration=calibrated_on,
     )
 
 

@@ -229,6 +229,7 @@ def markdown_report(result: ReplayResult, summary: ReplaySummary) -> str:
         "",
         f"- checkpoint: `{result.checkpoint}` ({result.model}), rule `{result.rule}`, {result.precision} on {result.device}",
         f"- candidates: {', '.join(f'{t:g}' for t in result.thresholds)}",
+        *_calibration_lines(result),
         f"- episodes replayed: {len(result.episodes)}, skipped: {len(result.failures)}, "
         f"{_fmt(summary.overall['episodes_per_second'])} episodes/s, median decision latency "
         f"{_fmt(summary.overall['median_latency_ms'])} ms (embed once + {len(result.thresholds)} candidates in one head call)",
@@ -325,3 +326,13 @@ def _atomic_write(path: Path, text: str) -> None:
     temporary = path.with_name(f".{path.name}.partial")
     temporary.write_text(text)
     temporary.replace(path)
+
+
+def _calibration_lines(result: ReplayResult) -> list[str]:
+    """How the bf16 weights were rounded (bf16 runs only)."""
+    if result.precision != "bf16":
+        return []
+    if not result.bf16_calibration:
+        return ["- bf16 weights: rounded to the nearest value (no calibration)"]
+    names = ", ".join(f"`{Path(p).name}`" for p in result.bf16_calibration)
+    return [f"- bf16 weights: rounded with error feedback, calibrated on {names}"]

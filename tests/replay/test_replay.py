@@ -161,17 +161,34 @@ def test_bf16_replay_calibrates_on_the_first_loadable_episodes_whatever_the_jobs
 ) -> None:
     import vtlog.replay as replay
 
-    def run(jobs: int) -> list[list[list[float]]]:
+    def run(jobs: int) -> tuple[list[list[list[float]]], list[str]]:
         result = replay_episodes(
             [episodes], model=str(checkpoint), out_dir=None, thresholds=CANDIDATES,
             precision="bf16", jobs=jobs, progress=False,
         )  # fmt: skip
-        return [e.probabilities for e in sorted(result.episodes, key=lambda e: e.episode)]
+        ordered = sorted(result.episodes, key=lambda e: e.episode)
+        return [e.probabilities for e in ordered], result.bf16_calibration
 
-    one = run(1)
+    one, calibrated_on = run(1)
     assert len(replay._WORKER["calibration"]) == 3  # this process calibrated on the 3 episodes
+    assert [Path(p).name for p in calibrated_on] == ["ep0.mcap", "ep1.mcap", "ep2.mcap"]
     # Every worker calibrates on the same (first) episodes, so the split does not change a bit.
-    assert run(2) == one
+    assert run(2) == (one, calibrated_on)
+    outcome = CliRunner().invoke(
+        cli,
+        [
+            "replay",
+            str(episodes),
+            "--model",
+            str(checkpoint),
+            "-o",
+            str(tmp_path / "o"),
+            "--precision",
+            "bf16",
+        ],
+    )
+    assert outcome.exit_code == 0, outcome.output
+    assert "calibrated on `ep0.mcap`, `ep1.mcap`, `ep2.mcap`" in (tmp_path / "o" / "report.md").read_text()
     # Bad candidates are passed over; with none that loads, bf16 falls back to nearest rounding.
     bad = tmp_path / "bad"
     bad.mkdir()
