@@ -53,7 +53,11 @@ from vtlog_cli.errors import reported_errors
     help="interval rule: no decision when the safe run's mean p(safe) is below this.",
 )
 @click.option("--device", type=click.Choice(["cpu", "cuda"]), default="cpu", show_default=True)
-@click.option("--precision", type=click.Choice(["fp32", "bf16"]), default="fp32", show_default=True)
+@click.option(
+    "--precision", type=click.Choice(["fp32", "bf16"]), default="fp32", show_default=True,
+    help="bf16: encoders in bf16, ~3x faster on CPU; a ViViT's weights are first rounded with error "
+    "feedback calibrated on the run's first 4 episodes (named in the report).",
+)  # fmt: skip
 @click.option(
     "--jobs", type=int, default=1, show_default=True, help="Worker processes (each loads the model)."
 )
