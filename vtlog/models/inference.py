@@ -178,9 +178,7 @@ def _onednn_linear_gelu_works() -> bool:
 
 @contextlib.contextmanager
 def _one_thread() -> Iterator[None]:
-    """Calibration runs on one thread: the rounding is discontinuous, so the last bits of its
-    sums must not depend on how many threads added them (replay workers run with fewer threads
-    than a single process, and must round alike)."""
+    """torch's intra-op threads set to one for the block, restored after."""
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
@@ -208,6 +206,9 @@ class _FastViViT(nn.Module):
         super().__init__()
         self.dtype = dtype
         calibrate = bool(calibration) and dtype != torch.float32
+        # Calibration on one thread: the rounding is discontinuous, so the last bits of its sums
+        # must not depend on how many threads added them (replay workers run with fewer threads
+        # than a single process, and must round alike).
         with _one_thread() if calibrate else contextlib.nullcontext():
             self._build(encoder, dtype, _record_moments(encoder, calibration) if calibrate else None)
 
@@ -363,12 +364,9 @@ class InferenceModel:
             # bf16 encoders are bound by their many small element-wise ops, which split poorly
             # over threads: the two encoders side by side, one thread each, are ~15% faster.
             # (fp32 is matmul-bound and better served by intra-op threads.)
-            torch.set_num_threads(1)
-            try:
+            with _one_thread():
                 other = self._helper().submit(self._encode, *work[1])
                 embeddings = [self._encode(*work[0]), other.result()]
-            finally:
-                torch.set_num_threads(threads)
         else:
             embeddings = [self._encode(encoder, frames) for encoder, frames in work]
         pinch = [emb[: emb.shape[0] // 2] for emb in embeddings]
