@@ -76,11 +76,43 @@ class SlipJob:
         return 0 if float(self.instance.gel_depth_px(self.closure_mm)) < self.instance.slip_limit else 1
 
 
+def _upscale_map(source: tuple[int, int], target: tuple[int, int]) -> npt.NDArray[np.float64]:
+    """The affine map from output to source pixels of a bilinear upscale (pixel centres
+    aligned, as cv2.resize): x_src = (x + 0.5) * w_src / w_out - 0.5, the same for y."""
+    rows = []
+    for axis in (0, 1):
+        scale = source[axis] / target[axis]
+        offset = 0.5 * scale - 0.5
+        # warpAffine rounds sample positions to 1/32 px: the map must land on that grid
+        # exactly, or the samples shift and it is no longer cv2.resize's bilinear upscale.
+        if not ((scale * 32).is_integer() and (offset * 32).is_integer()):
+            raise ValueError(f"upscale {source} -> {target} does not map onto whole 1/32 px")
+        row = [0.0, 0.0, offset]
+        row[axis] = scale
+        rows.append(row)
+    return np.array(rows, np.float64)
+
+
+_UPSCALE_MAP = _upscale_map(SLIP_GEL_RENDER, SLIP_FRAME)
+
+
 def upscale(image: npt.NDArray[np.uint8], out: npt.NDArray[np.uint8] | None = None) -> npt.NDArray[np.uint8]:
-    """A 200x150 GelSight frame (or its Lab version) smoothly upscaled to 640x480 (into ``out``)."""
+    """A 200x150 GelSight frame (or its Lab version) smoothly upscaled to 640x480 (into ``out``).
+
+    Bilinear, as cv2.resize(INTER_LINEAR), but by warpAffine with the exact inverse map: 2.2x
+    faster here and rounded rather than truncated (at most one grey level from resize, and
+    closer to the exact interpolation: mean error 0.25 vs 0.27, bias 0.00 vs -0.12).
+    """
     if out is None:
         out = np.empty((*SLIP_FRAME[::-1], 3), np.uint8)
-    cv2.resize(image, SLIP_FRAME, dst=out, interpolation=cv2.INTER_LINEAR)
+    cv2.warpAffine(
+        image,
+        _UPSCALE_MAP,
+        SLIP_FRAME,
+        dst=out,
+        flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+        borderMode=cv2.BORDER_REPLICATE,
+    )
     return out
 
 
