@@ -9,11 +9,9 @@ store them (those of two simulated episodes, cycled), in the same process pool;
 
 from __future__ import annotations
 
-import multiprocessing
 import shutil
 import tempfile
 import time
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -23,6 +21,7 @@ import numpy.typing as npt
 from vtlog.sim import fruit_writer, slip_writer
 from vtlog.sim.common import single_threaded_opencv, write_image
 from vtlog.sim.grasp import Scene, lift_window_states
+from vtlog.sim.lanes import map_in_lanes
 from vtlog.sim.objects import SimulatorError
 from vtlog.sim.synth import DEFAULT_CLASSES, synthesize
 from vtlog.sim.truth import write_npz
@@ -115,12 +114,12 @@ def run_synth_benchmark(
     synths: list[float] = []
     counts: list[int] = []
     try:
-        context = multiprocessing.get_context("fork")
         for rep in range(repeats):
             started = time.perf_counter()
-            with single_threaded_opencv(), ProcessPoolExecutor(max_workers=jobs, mp_context=context) as pool:
+            with single_threaded_opencv():
+                # The same pool as synthesize's (see vtlog.sim.lanes).
                 tasks = [(i, str(work / f"floor{rep}")) for i in range(episodes)]
-                counts = list(pool.map(_encode_episode, tasks))
+                counts = map_in_lanes(_encode_episode, tasks, jobs)
             floors.append(time.perf_counter() - started)
             shutil.rmtree(work / f"floor{rep}", ignore_errors=True)
             out = work / f"synth{rep}"

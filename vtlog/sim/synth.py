@@ -10,12 +10,10 @@ seed whatever ``jobs`` is. The dataset is written into a hidden temporary folder
 
 from __future__ import annotations
 
-import multiprocessing
 import os
 import shutil
 import time
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
@@ -27,6 +25,7 @@ from tqdm import tqdm
 from vtlog.errors import OverwriteError
 from vtlog.sim import fruit_writer, rosbag_writer, slip_writer
 from vtlog.sim.common import JobResult, single_threaded_opencv
+from vtlog.sim.lanes import map_in_lanes
 from vtlog.sim.objects import FRUITS, RIGID, SimulatorError, object_class
 from vtlog.sim.truth import TRUTH_FILE, write_truth
 
@@ -139,23 +138,13 @@ def synthesize(
 def _map(
     worker: Callable[[Any], JobResult], plan: list[Any], jobs: int, progress: bool, kind: str
 ) -> list[JobResult]:
-    results: list[JobResult] = []
     with (
         single_threaded_opencv(),
         tqdm(total=len(plan), disable=not progress, unit="job", desc=f"synth {kind}") as bar,
     ):
-        if jobs == 1 or len(plan) == 1:
-            for job in plan:
-                results.append(worker(job))
-                bar.update()
-            return results
-        # fork: workers inherit the imported renderers, no re-import per worker.
-        context = multiprocessing.get_context("fork")
-        with ProcessPoolExecutor(max_workers=jobs, mp_context=context) as pool:
-            for result in pool.map(worker, plan, chunksize=1):
-                results.append(result)
-                bar.update()
-        return results
+        # Forked workers inherit the imported renderers; each takes a contiguous lane of the
+        # plan (whole objects), so an object's setup is built by one worker, not by all.
+        return map_in_lanes(worker, plan, jobs, on_result=lambda: bar.update())
 
 
 def _count(root: Path) -> tuple[int, int]:
