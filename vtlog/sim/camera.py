@@ -185,10 +185,13 @@ class CameraRenderer:
 
 
 def _make_background(backdrop: Backdrop, rng: np.random.Generator) -> ByteImage:
-    # Separable shading (x and y terms broadcast), colour planes merged once: a session's
-    # backdrop is set up in each worker, so this is kept cheap.
-    u = (np.arange(WIDTH, dtype=np.float32) / WIDTH - 0.5)[None, :]
-    v = (np.arange(HEIGHT, dtype=np.float32) / HEIGHT - 0.5)[:, None]
+    # Everything but the table edge is smooth (a gentle shading and low-frequency grain), so
+    # it is computed on a quarter-size grid and upscaled once: each worker sets up a backdrop
+    # per session, and at full size this took ~10 ms of a worker's time.
+    quarter_w, quarter_h = WIDTH // 4, HEIGHT // 4
+    # The full-size coordinates of the quarter grid's pixel centres (as the upscale reads them).
+    u = (((np.arange(quarter_w, dtype=np.float32) + 0.5) * 4 - 0.5) / WIDTH - 0.5)[None, :]
+    v = (((np.arange(quarter_h, dtype=np.float32) + 0.5) * 4 - 0.5) / HEIGHT - 0.5)[:, None]
     if backdrop == "dark":
         tone = 26.0 + float(rng.normal(0.0, 3.0))
         base = tone * (1.0 - 0.6 * (u**2 + v**2)) + 6.0 * v
@@ -198,16 +201,15 @@ def _make_background(backdrop: Backdrop, rng: np.random.Generator) -> ByteImage:
         base = tone - 30.0 * (u + 0.5) * (v + 0.5) - 25.0 * (u**2 + v**2)
         offsets = (0.0, 0.0, -6.0)
     table_start = HEIGHT * (0.82 + 0.02 * float(rng.normal())) if backdrop == "dark" else None
-    # Backdrop grain is low-frequency: draw it at quarter size and upscale.
-    grain = cv2.resize(surface_texture("smooth", (HEIGHT // 4, WIDTH // 4), 0.25, rng), (WIDTH, HEIGHT))
-    base = np.asarray(base + 2.0 * grain, np.float32)
-    planes = [base + np.float32(offset) for offset in offsets]
+    base = np.asarray(base + 2.0 * surface_texture("smooth", (quarter_h, quarter_w), 0.25, rng), np.float32)
+    quarter = cv2.merge([np.maximum(base + np.float32(offset), 0.0) for offset in offsets])
+    image = np.asarray(cv2.resize(quarter, (WIDTH, HEIGHT), interpolation=cv2.INTER_LINEAR), np.float32)
     if table_start is not None:
+        # The table's edge is sharp: blended in at full size.
         table = slice(int(np.floor(table_start)) + 1, HEIGHT)
-        for plane, colour in zip(planes, (60.0, 66.0, 72.0), strict=True):
-            plane[table] = plane[table] * 0.6 + np.float32(0.4 * colour)
-    # Saturating, rounding conversions per plane, merged as bytes (cheaper than float BGR).
-    return np.asarray(cv2.merge([cv2.convertScaleAbs(np.maximum(plane, 0.0)) for plane in planes]), np.uint8)
+        image[table] = image[table] * 0.6 + np.array([0.4 * c for c in (60.0, 66.0, 72.0)], np.float32)
+    # Saturating, rounding conversion to bytes.
+    return np.asarray(cv2.convertScaleAbs(image), np.uint8)
 
 
 def _make_sprite(inst: ObjectInstance) -> tuple[ByteImage, ByteImage, FloatImage]:

@@ -15,6 +15,7 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass
+from statistics import NormalDist
 from typing import Any
 
 import cv2
@@ -71,7 +72,7 @@ class GelSightRenderer:
         # Sensor setup (elastomer, markers, noise) and object texture are cached per process,
         # keyed by seeds: a session's grasps share one sensor and reuse never changes a pixel.
         setup = int(rng.integers(0, 2**31 - 1)) if setup_seed is None else setup_seed
-        self._background, self._markers, _ = _sensor_setup(width, height, setup)
+        self._background, self._markers = _sensor_setup(width, height, setup)
         self._noise_frames = _noise_frames(width, height, setup)
         half = 1.6 * self.scale
         self._square = np.array([[-half, -half], [half, -half], [half, half], [-half, half]], np.float32)
@@ -315,19 +316,37 @@ def _make_markers(width: int, height: int, rng: np.random.Generator) -> FloatIma
     return pts.astype(np.float32)
 
 
+NOISE_SIGMA = 2.2
+"""Sensor noise, grey levels (normal, rounded to whole levels)."""
+NOISE_FRAMES = 4
+
+
+def _rounded_normal_lut(sigma: float) -> npt.NDArray[np.int16]:
+    """Byte -> rint(the normal quantile at (byte + 0.5) / 256): uniform bytes through it are
+    normal noise in whole grey levels, 10x cheaper to draw than normals."""
+    quantiles = [NormalDist(0.0, sigma).inv_cdf((k + 0.5) / 256) for k in range(256)]
+    return np.asarray(np.rint(np.array(quantiles)), np.int16).reshape(1, 256)
+
+
+_NOISE_LUT = _rounded_normal_lut(NOISE_SIGMA)
+
+
 @functools.lru_cache(maxsize=8)
-def _sensor_setup(width: int, height: int, setup: int) -> tuple[FloatImage, FloatImage, list[FloatImage]]:
+def _sensor_setup(width: int, height: int, setup: int) -> tuple[FloatImage, FloatImage]:
     rng = np.random.default_rng(setup)
     background = _make_background(width, height, rng)
     markers = _make_markers(width, height, rng)
-    noise = [rng.standard_normal((height, width, 3), dtype=np.float32) * 2.2 for _ in range(4)]
-    return background, markers, noise
+    return background, markers
 
 
 @functools.lru_cache(maxsize=8)
 def _noise_frames(width: int, height: int, setup: int) -> list[npt.NDArray[np.int16]]:
     """The sensor's noise frames in whole grey levels (see render)."""
-    return [np.asarray(np.rint(n), np.int16) for n in _sensor_setup(width, height, setup)[2]]
+    rng = np.random.default_rng([setup, 1])
+    return [
+        np.asarray(cv2.LUT(rng.integers(0, 256, (height, width, 3), dtype=np.uint8), _NOISE_LUT), np.int16)
+        for _ in range(NOISE_FRAMES)
+    ]
 
 
 @functools.lru_cache(maxsize=16)
