@@ -126,9 +126,14 @@ class CameraRenderer:
             polys.append((np.round(body).astype(np.int32), side < 0))
         return polys
 
-    def render(self, frame: CameraFrame, out: ByteImage | None = None) -> ByteImage:
-        """One BGR 640x480 frame (into ``out``, a reused 480x640x3 buffer, if given)."""
-        k = int(self._rng.integers(0, 2))
+    def draw_noise(self) -> int:
+        """The noise field of the next frame, drawn as `render` draws it (for rendering later)."""
+        return int(self._rng.integers(0, 2))
+
+    def render(self, frame: CameraFrame, out: ByteImage | None = None, noise: int | None = None) -> ByteImage:
+        """One BGR 640x480 frame (into ``out``, a reused 480x640x3 buffer, if given); ``noise``:
+        a field from `draw_noise`, else one is drawn now."""
+        k = self.draw_noise() if noise is None else noise
         # The frame starts as a copy of the backdrop with noise k already added (precomputed
         # per session: a memcpy instead of a saturating add over 640x480x3).
         if out is None:

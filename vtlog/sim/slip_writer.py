@@ -195,9 +195,13 @@ def run(job: SlipJob, root: Path) -> JobResult:
     small: list[tuple[npt.NDArray[np.uint8], npt.NDArray[np.uint8]]] = []
     depth_maps: list[npt.NDArray[np.float32]] = []
     labs: dict[int, npt.NDArray[np.uint8]] = {}  # keyed by id(); the arrays live in `small`
-    for index, state in enumerate(states):
-        # Camera then GelSight per frame, as Scene.render, so the same RNG draws.
-        scene.camera.render(state.camera, out=cams[index])
+    camera_noise: list[int] = []
+    for state in states:
+        # The RNG draws in Scene.render's order (camera, then GelSight, per frame), but the
+        # GelSight frames rendered back to back and the camera frames after them: a camera
+        # frame (0.9 MB) between two GelSight frames pushed the GelSight working set out of
+        # the cache every time.
+        camera_noise.append(scene.camera.draw_noise())
         gel, depth = scene.gelsight.render(state.tactile)
         depth_maps.append(depth)
         # The renderer hands back the same array for the same pixels: convert those once.
@@ -205,6 +209,8 @@ def run(job: SlipJob, root: Path) -> JobResult:
         if lab is None:
             lab = labs[id(gel)] = np.asarray(cv2.cvtColor(gel, cv2.COLOR_BGR2Lab), np.uint8)
         small.append((gel, lab))
+    for index, (state, noise) in enumerate(zip(states, camera_noise, strict=True)):
+        scene.camera.render(state.camera, out=cams[index], noise=noise)
     big = _upscale_buffer()
     for index, frame in enumerate(frames):
         gel, lab = small[index]
