@@ -32,6 +32,16 @@ def _die_on_two(value: int) -> int:
     return value
 
 
+def _quit_on_one(value: int) -> int:
+    if value == 1:
+        os._exit(0)
+    return value
+
+
+def _unpicklable(value: int) -> object:
+    return lambda: value
+
+
 def test_lane_bounds_are_contiguous_and_even() -> None:
     assert lane_bounds(7, 2) == [(0, 4), (4, 7)]
     assert lane_bounds(66, 2) == [(0, 33), (33, 66)]
@@ -68,3 +78,13 @@ def test_a_job_error_is_raised_with_its_type() -> None:
 def test_a_dead_worker_is_reported() -> None:
     with pytest.raises(SimulatorError, match="died"):
         map_in_lanes(_die_on_two, list(range(6)), 2)
+
+
+def test_a_worker_that_quits_quietly_is_reported() -> None:
+    with pytest.raises(SimulatorError, match="of 4 jobs unreported"):
+        map_in_lanes(_quit_on_one, list(range(4)), 2)
+
+
+def test_a_result_that_cannot_be_sent_back_is_an_error() -> None:
+    with pytest.raises(Exception, match=r"[Pp]ickle"):
+        map_in_lanes(_unpicklable, list(range(4)), 2)

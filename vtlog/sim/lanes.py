@@ -74,18 +74,27 @@ def map_in_lanes(
         process.start()
     results: list[Any] = [None] * len(items)
     received = 0
+    quiet_after_exit = 0
     try:
         while received < len(items):
             try:
                 index, ok, value = done.get(timeout=_POLL_S)
             except queue.Empty:
                 _check_alive(processes)
+                # All workers gone and still nothing after one more wait: results were lost.
+                quiet_after_exit = (
+                    quiet_after_exit + 1 if all(p.exitcode is not None for p in processes) else 0
+                )
+                if quiet_after_exit > 1:
+                    raise SimulatorError(
+                        f"the worker processes stopped with {len(items) - received} of {len(items)} jobs unreported"
+                    ) from None
                 continue
             if not ok:
                 error, remote_traceback = value
                 error.add_note(f"in the worker process:\n{remote_traceback}")
                 raise error
-            results[index] = value
+            results[index] = pickle.loads(value)
             received += 1
             if on_result is not None:
                 on_result()
@@ -123,7 +132,8 @@ def _next_index(lane: int, shared: Any) -> int | None:
 def _work(lane: int, function: Callable[[Any], Any], items: Sequence[Any], shared: Any, done: Any) -> None:
     while (index := _next_index(lane, shared)) is not None:
         try:
-            done.put((index, True, function(items[index])))
+            # Pickled here, so a result that cannot be is this job's error, not a lost message.
+            done.put((index, True, pickle.dumps(function(items[index]))))
         except Exception as error:
             done.put((index, False, (_picklable(error), traceback.format_exc())))
             return
