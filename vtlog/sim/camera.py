@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass
-from statistics import NormalDist
 from typing import Literal
 
 import cv2
@@ -20,7 +19,7 @@ import numpy as np
 import numpy.typing as npt
 
 from vtlog.sim.objects import ObjectInstance
-from vtlog.sim.textures import surface_texture
+from vtlog.sim.textures import byte_normal_quantiles, surface_texture
 
 ByteImage = npt.NDArray[np.uint8]
 FloatImage = npt.NDArray[np.float32]
@@ -278,7 +277,7 @@ def _make_sprite(inst: ObjectInstance) -> tuple[ByteImage, ByteImage, FloatImage
 
 
 def _noise_luts(sigma: float) -> tuple[ByteImage, ByteImage]:
-    quantiles = np.array([NormalDist(0.0, sigma).inv_cdf((k + 0.5) / 256) for k in range(256)])
+    quantiles = byte_normal_quantiles(sigma)
     positive = np.clip(quantiles, 0, 255).astype(np.uint8)
     negative = np.clip(-quantiles, 0, 255).astype(np.uint8)
     return positive.reshape(1, 256), negative.reshape(1, 256)

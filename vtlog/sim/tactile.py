@@ -15,7 +15,6 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass
-from statistics import NormalDist
 from typing import Any
 
 import cv2
@@ -23,7 +22,7 @@ import numpy as np
 import numpy.typing as npt
 
 from vtlog.sim.objects import ObjectInstance
-from vtlog.sim.textures import surface_texture
+from vtlog.sim.textures import byte_normal_quantiles, surface_texture
 
 FloatImage = npt.NDArray[np.float32]
 ByteImage = npt.NDArray[np.uint8]
@@ -321,14 +320,8 @@ NOISE_SIGMA = 2.2
 NOISE_FRAMES = 4
 
 
-def _rounded_normal_lut(sigma: float) -> npt.NDArray[np.int16]:
-    """Byte -> rint(the normal quantile at (byte + 0.5) / 256): uniform bytes through it are
-    normal noise in whole grey levels, 10x cheaper to draw than normals."""
-    quantiles = [NormalDist(0.0, sigma).inv_cdf((k + 0.5) / 256) for k in range(256)]
-    return np.asarray(np.rint(np.array(quantiles)), np.int16).reshape(1, 256)
-
-
-_NOISE_LUT = _rounded_normal_lut(NOISE_SIGMA)
+_NOISE_LUT = np.asarray(np.rint(byte_normal_quantiles(NOISE_SIGMA)), np.int16).reshape(1, 256)
+"""Byte -> normal noise in whole grey levels."""
 
 
 @functools.lru_cache(maxsize=8)

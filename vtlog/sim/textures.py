@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from statistics import NormalDist
+
 import cv2
 import numpy as np
 import numpy.typing as npt
@@ -52,3 +54,9 @@ def surface_texture(kind: str, shape: tuple[int, int], scale: float, rng: np.ran
     else:  # smooth, waxy
         field = _blurred_noise(rng, shape, 6.0 * scale) + 0.15 * _blurred_noise(rng, shape, 1.0 * scale)
     return _normalise(field.astype(np.float32))
+
+
+def byte_normal_quantiles(sigma: float) -> npt.NDArray[np.float64]:
+    """The N(0, sigma) quantile at (k + 0.5) / 256 for each byte k: uniform random bytes mapped
+    through it (a lookup table) are normal noise, 10x cheaper to draw than normals."""
+    return np.array([NormalDist(0.0, sigma).inv_cdf((k + 0.5) / 256) for k in range(256)])
