@@ -8,6 +8,7 @@ import click
 
 from vtlog.episode.contract import DEFAULT_THRESHOLDS
 from vtlog_cli.errors import echo_warnings
+from vtlog_cli.executor_options import executor_choice, executor_options
 
 PRECISION_OPTION = click.option(
     "--precision", type=click.Choice(["auto", "fp32", "bf16"]), default="auto", show_default=True,
@@ -43,9 +44,11 @@ PRECISION_OPTION = click.option(
 @click.option("-o", "--output", "out_dir", required=True, type=click.Path(path_type=Path, file_okay=False))
 @click.option("--force", is_flag=True, help="Replace results already in OUTPUT.")
 @PRECISION_OPTION
+@executor_options
 def noise(
     data: tuple[Path, ...], checkpoint: Path, modality: str, sigmas: str, thresholds: str, repeats: int,
     seed: int, episodes: tuple[str, ...], frames_mcap: bool, out_dir: Path, force: bool, precision: str,
+    executor: str, ray_address: str | None,
 ) -> None:  # fmt: skip
     """Noise sensitivity: how far Gaussian pixel noise moves the grasp model's logits."""
     from vtlog.analysis.noise import parse_modalities, parse_sigmas, run_noise_analysis
@@ -57,6 +60,7 @@ def noise(
             list(data), checkpoint=checkpoint, out_dir=out_dir, modalities=parse_modalities(modality),
             sigmas=parse_sigmas(sigmas), thresholds=parse_thresholds(thresholds), repeats=repeats, seed=seed,
             episodes=episodes, frames_mcap=frames_mcap, overwrite=force, precision=precision,
+            executor=executor_choice(executor, ray_address),
         )  # fmt: skip
     click.echo(f"{len(result.episodes)} episodes, {repeats} repeats, thresholds {thresholds}")
     click.echo(f"precision: {result.precision} ({result.precision_reason})")
@@ -83,6 +87,7 @@ def noise(
 @click.option("-o", "--output", "out_dir", required=True, type=click.Path(path_type=Path, file_okay=False))
 @click.option("--force", is_flag=True, help="Replace results already in OUTPUT.")
 @PRECISION_OPTION
+@executor_options
 def attention(
     data: tuple[Path, ...],
     checkpoint: Path,
@@ -90,6 +95,8 @@ def attention(
     out_dir: Path,
     force: bool,
     precision: str,
+    executor: str,
+    ray_address: str | None,
 ) -> None:
     """Attention rollout: heat-map overlay channels, frame grids and temporal weights."""
     from vtlog.analysis.attention import run_attention_analysis
@@ -103,6 +110,7 @@ def attention(
             episodes=episodes,
             overwrite=force,
             precision=precision,
+            executor=executor_choice(executor, ray_address),
         )
     click.echo(f"precision: {result.precision} ({result.precision_reason})")
     for item in result.episodes:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import click
 
 from vtlog.sim.writer import KINDS, STORAGES, TACTILE_RENDERERS, TAXIM_SENSORS
+from vtlog_cli.executor_options import executor_choice, executor_options
 
 
 @click.command("synth")
@@ -17,7 +18,10 @@ from vtlog.sim.writer import KINDS, STORAGES, TACTILE_RENDERERS, TAXIM_SENSORS
 )
 @click.option("--classes", multiple=True, help="Object classes (repeat or comma-separate); default per kind.")
 @click.option("--seed", default=0, show_default=True, help="Random seed (same seed, same bytes).")
-@click.option("--jobs", default=1, show_default=True, type=click.IntRange(min=1), help="Worker processes.")
+@click.option(
+    "--jobs", default=1, show_default=True, type=click.IntRange(min=1),
+    help="Worker processes; with --executor ray, Ray tasks (default: two per CPU of the cluster).",
+)  # fmt: skip
 @click.option(
     "--storage", type=click.Choice(STORAGES), default="sqlite3", show_default=True,
     help="ROS 2 bag storage (rosbag kind).",
@@ -31,9 +35,10 @@ from vtlog.sim.writer import KINDS, STORAGES, TACTILE_RENDERERS, TAXIM_SENSORS
     help="taxim's calibration: its GelSight (domed gel) or GelSight Mini.",
 )  # fmt: skip
 @click.option("--force", is_flag=True, help="Replace a non-empty output folder.")
+@executor_options
 def synth(
     kind: str, out_dir: str, episodes: int, classes: tuple[str, ...], seed: int, jobs: int, storage: str,
-    tactile_renderer: str, taxim_sensor: str, force: bool,
+    tactile_renderer: str, taxim_sensor: str, force: bool, executor: str, ray_address: str | None,
 ) -> None:  # fmt: skip
     """Simulate grasps and write them as a fruit, slip or rosbag dataset (+ vtlog_truth.json)."""
     from vtlog.sim import synthesize
@@ -43,6 +48,7 @@ def synth(
     report = synthesize(
         kind, out_dir, episodes=episodes, classes=names or None, seed=seed, jobs=jobs, force=force,
         storage=storage, tactile=TactileOptions(tactile_renderer, taxim_sensor),
+        executor=executor_choice(executor, ray_address),
     )  # fmt: skip
     click.echo(
         f"wrote {report.episodes} {kind} episodes ({report.files} files, {report.bytes / 1e6:.1f} MB) "

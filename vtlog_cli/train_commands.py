@@ -8,6 +8,7 @@ import click
 
 from vtlog.models.presets import FAMILIES, HEADS, PRESET_NAMES
 from vtlog.training.tasks import TASKS
+from vtlog_cli.executor_options import executor_choice, executor_options
 
 
 @click.command("train")
@@ -37,7 +38,19 @@ from vtlog.training.tasks import TASKS
 )
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--device", default="cpu", show_default=True, help="cpu or cuda.")
-@click.option("--workers", type=int, default=0, show_default=True, help="DataLoader worker processes.")
+@click.option(
+    "--workers", type=click.IntRange(min=0), default=None,
+    help="Locally: DataLoader worker processes [0]. With --executor ray: Ray Train workers per split "
+    "(data-parallel, --batch-size per worker) [1: each split one Ray task, splits side by side].",
+)  # fmt: skip
+@click.option(
+    "--gpus-per-worker", type=click.FloatRange(min=0), default=0.0, show_default=True,
+    help="With --executor ray: GPUs per Ray Train worker (NCCL; use with --device cuda).",
+)  # fmt: skip
+@click.option(
+    "--threads", type=click.IntRange(min=1), default=None,
+    help="Torch threads per process [locally: the idle CPUs; on Ray: 1 per task or worker].",
+)  # fmt: skip
 @click.option(
     "--cache-dir", type=click.Path(path_type=Path), default=None, help="Frame cache [~/.cache/vtlog]."
 )
@@ -47,6 +60,7 @@ from vtlog.training.tasks import TASKS
     help="Continue a run that stopped (crash, kill): each split from its last complete epoch, as if uninterrupted.",
 )  # fmt: skip
 @click.option("--no-progress", is_flag=True, help="No progress bar.")
+@executor_options
 def train_command(
     task: str,
     family: str,
@@ -63,14 +77,24 @@ def train_command(
     lr: float | None,
     seed: int,
     device: str,
-    workers: int,
+    workers: int | None,
+    gpus_per_worker: float,
+    threads: int | None,
     cache_dir: Path | None,
     force: bool,
     resume: bool,
     no_progress: bool,
+    executor: str,
+    ray_address: str | None,
 ) -> None:
     """Train a grasp-outcome, slip-detection or fruit-class model on the episodes in --data."""
     from vtlog.training.train import TrainConfig, train
+
+    choice = executor_choice(executor, ray_address)
+    if gpus_per_worker > 0 and not choice.is_ray:
+        raise click.UsageError("--gpus-per-worker only applies with --executor ray")
+    ray_workers = max(1, workers or 1) if choice.is_ray else 1
+    loader_workers = 0 if choice.is_ray else (workers or 0)
 
     config = TrainConfig(
         task=task,  # type: ignore[arg-type]
@@ -88,11 +112,15 @@ def train_command(
         lr=lr,
         seed=seed,
         device=device,
-        workers=workers,
+        workers=loader_workers,
+        threads=threads,
         cache_dir=cache_dir,
         progress=not no_progress,
         force=force,
         resume=resume,
+        executor=choice,
+        ray_workers=ray_workers,
+        gpus_per_worker=gpus_per_worker,
     )
     result = train(config, echo=click.echo)
     for split_result in result.splits:

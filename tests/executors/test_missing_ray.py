@@ -35,3 +35,36 @@ def test_without_ray_the_message_names_the_extra(monkeypatch: pytest.MonkeyPatch
         cli, ["convert", str(source), "-o", str(tmp_path / "o"), "--ray-address", "auto"]
     )
     assert result.exit_code != 0 and "only applies with --executor ray" in result.output
+    for command in (
+        ["synth", "--kind", "fruit", "--episodes", "1", "-o", str(tmp_path / "synth")],
+        [
+            "train",
+            "--task",
+            "grasp",
+            "--model",
+            "vivit",
+            "--data",
+            str(tmp_path / "none"),
+            "-o",
+            str(tmp_path / "run"),
+        ],
+        [
+            "noise",
+            str(tmp_path / "none"),
+            "--checkpoint",
+            str(tmp_path / "ckpt"),
+            "-o",
+            str(tmp_path / "noise"),
+        ],
+        [
+            "attention",
+            str(tmp_path / "none"),
+            "--checkpoint",
+            str(tmp_path / "ckpt"),
+            "-o",
+            str(tmp_path / "att"),
+        ],
+    ):
+        result = CliRunner().invoke(cli, [*command, "--executor", "ray"])
+        assert result.exit_code != 0 and "pip install 'vtlog[ray]'" in result.output, (command, result.output)
+    assert not (tmp_path / "synth").exists() and not (tmp_path / "run").exists()

@@ -41,12 +41,14 @@ from tqdm import tqdm
 
 from vtlog.atomic import save_figure_atomic, write_text_atomic
 from vtlog.episode import Episode, EpisodeWriter, contract, find_episode_files, select_episodes
+from vtlog.episode.finder import EpisodeFile
 from vtlog.errors import VtlogError
+from vtlog.executors.choice import LOCAL, ExecutorChoice
 from vtlog.inputs.model_inputs import SEQUENCE_NAMES, GraspInputs, inputs_for_model, modality_of, sensor_topic
 from vtlog.models import BlockAttention, GraspOutcomeModel, InputGeometry
-from vtlog.models.checkpoint import load_grasp_model
+from vtlog.models.checkpoint import CheckpointConfig, load_grasp_model
 from vtlog.models.errors import CheckpointError
-from vtlog.models.precision import autocast_for, choose_precision
+from vtlog.models.precision import PrecisionChoice, autocast_for, choose_precision
 from vtlog.runtime import default_threads
 
 ROLLOUT_FAMILIES = ("timesformer", "vivit")
@@ -340,6 +342,49 @@ def write_temporal_csv(episodes: Sequence[EpisodeAttention], path: Path) -> None
 
 
 # -- the run -----------------------------------------------------------------------------------
+class AttentionWorker:
+    """The model loaded once; per call, one episode's rollout, overlay copy and frame grid: the
+    local loop's worker and, with --executor ray, each Ray actor's. `threads`: torch's intra-op
+    threads per call (None: the idle CPUs at the time of the call, as training and noise)."""
+
+    def __init__(
+        self,
+        checkpoint: Path,
+        out_dir: Path,
+        precision: PrecisionChoice,
+        overwrite: bool,
+        threads: int | None = None,
+        loaded: tuple[GraspOutcomeModel, CheckpointConfig] | None = None,
+    ) -> None:
+        if loaded is None:
+            loaded = load_grasp_model(checkpoint, "cpu")
+            loaded[0].eval()
+        self.model, self.config = loaded
+        self.out_dir, self.precision, self.overwrite, self.threads = out_dir, precision, overwrite, threads
+
+    def run(self, found_file: EpisodeFile) -> EpisodeAttention:
+        path, relative = found_file.path, found_file.relative
+        episode = Episode.open(path)
+        inputs = inputs_for_model(episode, self.model.spec)
+        # No more threads than idle CPUs (as training and noise): OpenMP threads spin on busy CPUs.
+        previous_threads = torch.get_num_threads()
+        torch.set_num_threads(self.threads or default_threads())
+        try:
+            with autocast_for(self.precision):
+                rollouts = episode_rollout(self.model, episode, inputs)
+        finally:
+            torch.set_num_threads(previous_threads)
+        frames = inputs.frames
+        item = EpisodeAttention(str(path), episode.episode_id, rollouts)
+        target = write_overlay_episode(path, self.out_dir / "episodes" / relative, frames, rollouts,
+                                       overwrite=self.overwrite)  # fmt: skip
+        grid = self.out_dir / "grids" / relative.with_suffix(".png")
+        family = self.config.spec.family
+        plot_grid(frames, rollouts, grid, f"{family} attention rollout: {episode.episode_id}")
+        item.outputs = {"episode": str(target), "grid": str(grid)}
+        return item
+
+
 def run_attention_analysis(
     data: Sequence[Path],
     *,
@@ -349,10 +394,14 @@ def run_attention_analysis(
     overwrite: bool = False,
     progress: bool = True,
     precision: str = "auto",
+    executor: ExecutorChoice = LOCAL,
 ) -> AttentionResult:
     """Roll out the attention of every chosen episode; write overlay copies under
     OUT/episodes/, grids under OUT/grids/, OUT/attention_temporal.csv and .png. `precision`:
-    auto (bf16 autocast where the CPU computes bf16 natively, else fp32), fp32 or bf16."""
+    auto (bf16 autocast where the CPU computes bf16 natively, else fp32), fp32 or bf16. With
+    `executor` ray the episodes run on Ray actors (one per CPU of the cluster, the model loaded
+    once per actor) that write into OUT, which must then be on a file system every node sees."""
+    executor.check_available()
     choice = choose_precision(precision, "cpu")
     model, config = load_grasp_model(checkpoint, "cpu")
     model.eval()
@@ -368,26 +417,24 @@ def run_attention_analysis(
     if not overwrite and (csv_path.exists() or png_path.exists()):
         raise VtlogError("already holds attention results; pass --force to replace them", path=out_dir)
     results: list[EpisodeAttention] = []
-    for found_file in tqdm(found, desc="attention", unit="episode", disable=not progress):
-        path, relative = found_file.path, found_file.relative
-        episode = Episode.open(path)
-        inputs = inputs_for_model(episode, model.spec)
-        # No more threads than idle CPUs (as training and noise): OpenMP threads spin on busy CPUs.
-        previous_threads = torch.get_num_threads()
-        torch.set_num_threads(default_threads())
-        try:
-            with autocast_for(choice):
-                rollouts = episode_rollout(model, episode, inputs)
-        finally:
-            torch.set_num_threads(previous_threads)
-        frames = inputs.frames
-        item = EpisodeAttention(str(path), episode.episode_id, rollouts)
-        target = write_overlay_episode(path, out_dir / "episodes" / relative, frames, rollouts,
-                                       overwrite=overwrite)  # fmt: skip
-        grid = out_dir / "grids" / relative.with_suffix(".png")
-        plot_grid(frames, rollouts, grid, f"{config.spec.family} attention rollout: {episode.episode_id}")
-        item.outputs = {"episode": str(target), "grid": str(grid)}
-        results.append(item)
+    bar = tqdm(total=len(found), desc="attention", unit="episode", disable=not progress)
+    try:
+        if executor.is_ray:
+            from vtlog.executors import ray_actor_map, ray_session
+            from vtlog.executors.ray_backend import cluster_cpus
+
+            with ray_session(executor.ray_address):
+                arguments = (checkpoint, out_dir, choice, overwrite, 1)
+                for item in ray_actor_map(AttentionWorker, arguments, "run", found, actors=cluster_cpus()):
+                    results.append(item)
+                    bar.update()
+        else:
+            worker = AttentionWorker(checkpoint, out_dir, choice, overwrite, loaded=(model, config))
+            for found_file in found:
+                results.append(worker.run(found_file))
+                bar.update()
+    finally:
+        bar.close()
     write_temporal_csv(results, csv_path)
     plot_temporal(results, png_path, f"{config.spec.family} temporal attention ({len(results)} episodes)")
     return AttentionResult(str(checkpoint), config.spec.family, results,
@@ -398,6 +445,7 @@ def run_attention_analysis(
 __all__ = [
     "ROLLOUT_FAMILIES",
     "AttentionResult",
+    "AttentionWorker",
     "EpisodeAttention",
     "SequenceRollout",
     "attention_topic",

@@ -29,10 +29,11 @@ from tqdm import tqdm
 from vtlog.atomic import save_figure_atomic, write_text_atomic
 from vtlog.episode import Episode, EpisodeWriter, contract, find_episode_files, select_episodes
 from vtlog.errors import VtlogError
+from vtlog.executors.choice import LOCAL, ExecutorChoice
 from vtlog.inputs.model_inputs import GraspInputs, inputs_for_model, model_modalities, sensor_topic
 from vtlog.models import GraspOutcomeModel
 from vtlog.models.checkpoint import load_grasp_model
-from vtlog.models.precision import autocast_for, choose_precision
+from vtlog.models.precision import PrecisionChoice, autocast_for, choose_precision
 from vtlog.runtime import default_threads
 
 NOISE_MODALITIES = ("visual", "tactile")
@@ -272,6 +273,88 @@ def noise_rows(
     return rows
 
 
+@dataclass(frozen=True)
+class NoiseRequest:
+    """What every episode of a noise run is measured with."""
+
+    modalities: tuple[str, ...]
+    sigmas: tuple[float, ...]
+    thresholds: np.ndarray
+    repeats: int
+    seed: int
+
+
+class NoiseWorker:
+    """The model loaded once and the noise cells of one episode per call: the local loop's worker
+    and, with --executor ray, each Ray actor's. `threads`: torch's intra-op threads per call
+    (None: the idle CPUs at the time of the call, as training)."""
+
+    def __init__(
+        self,
+        checkpoint: Path,
+        request: NoiseRequest,
+        precision: PrecisionChoice,
+        threads: int | None = None,
+        model: GraspOutcomeModel | None = None,
+    ) -> None:
+        if model is None:
+            model = load_grasp_model(checkpoint, "cpu")[0]
+            model.eval()
+        self.model, self.request, self.precision, self.threads = model, request, precision, threads
+
+    def cells(self, job: tuple[Path, int]) -> EpisodeNoise:
+        """The cells of the episode at `job` = (path, its position in the run)."""
+        path, index = job
+        request = self.request
+        # No more threads than idle CPUs (as training): OpenMP threads spin at barriers while a peer is
+        # descheduled, so on a shared machine two threads can take several times as long as one.
+        previous_threads = torch.get_num_threads()
+        torch.set_num_threads(self.threads or default_threads())
+        try:
+            with autocast_for(self.precision):
+                return episode_noise_cells(
+                    self.model, path, index, modalities=request.modalities, sigmas=request.sigmas,
+                    thresholds=request.thresholds, repeats=request.repeats, seed=request.seed,
+                )  # fmt: skip
+        finally:
+            torch.set_num_threads(previous_threads)
+
+
+def _measure(
+    checkpoint: Path,
+    model: GraspOutcomeModel,
+    request: NoiseRequest,
+    precision: PrecisionChoice,
+    paths: Sequence[Path],
+    progress: bool,
+    executor: ExecutorChoice,
+) -> list[EpisodeNoise]:
+    """Every episode's cells, in the order of `paths`: locally, or on one Ray actor per CPU of
+    the cluster, each loading the model once."""
+    jobs = [(path, index) for index, path in enumerate(paths)]
+    bar = tqdm(total=len(jobs), desc="noise", unit="episode", disable=not progress)
+    measured: list[EpisodeNoise] = []
+    try:
+        if not executor.is_ray:
+            worker = NoiseWorker(checkpoint, request, precision, model=model)
+            for job in jobs:
+                measured.append(worker.cells(job))
+                bar.update()
+            return measured
+        from vtlog.executors import ray_actor_map, ray_session
+        from vtlog.executors.ray_backend import cluster_cpus
+
+        with ray_session(executor.ray_address):
+            for item in ray_actor_map(
+                NoiseWorker, (checkpoint, request, precision, 1), "cells", jobs, actors=cluster_cpus()
+            ):
+                measured.append(item)
+                bar.update()
+        return measured
+    finally:
+        bar.close()
+
+
 def run_noise_analysis(
     data: Sequence[Path],
     *,
@@ -287,10 +370,14 @@ def run_noise_analysis(
     overwrite: bool = False,
     progress: bool = True,
     precision: str = "auto",
+    executor: ExecutorChoice = LOCAL,
 ) -> NoiseResult:
     """Run the noise protocol on every episode under `data`; write CSV, JSON, PNG (and MCAP).
-    `precision`: auto (bf16 autocast where the CPU computes bf16 natively, else fp32), fp32, bf16."""
+    `precision`: auto (bf16 autocast where the CPU computes bf16 natively, else fp32), fp32, bf16.
+    With `executor` ray the episodes are measured on Ray actors (one per CPU of the cluster, one
+    thread each, the model loaded once per actor); the numbers do not depend on where they ran."""
     _check_request(modalities, sigmas, thresholds, repeats)
+    executor.check_available()
     choice = choose_precision(precision, "cpu")
     model, config = load_grasp_model(checkpoint, "cpu")
     model.eval()
@@ -308,19 +395,8 @@ def run_noise_analysis(
         for path in (csv_path, json_path, png_path):
             if path.exists():
                 raise VtlogError("exists; pass --force to replace it", path=path)
-    # No more threads than idle CPUs (as training): OpenMP threads spin at barriers while a peer is
-    # descheduled, so on a shared machine two threads can take several times as long as one.
-    previous_threads = torch.get_num_threads()
-    torch.set_num_threads(default_threads())
-    try:
-        with autocast_for(choice):
-            measured = [
-                episode_noise_cells(model, item.path, index, modalities=modalities, sigmas=sigmas,
-                                    thresholds=thresholds, repeats=repeats, seed=seed)
-                for index, item in enumerate(tqdm(found, desc="noise", unit="episode", disable=not progress))
-            ]  # fmt: skip
-    finally:
-        torch.set_num_threads(previous_threads)
+    request = NoiseRequest(tuple(modalities), tuple(float(s) for s in sigmas), thresholds, repeats, seed)
+    measured = _measure(checkpoint, model, request, choice, [item.path for item in found], progress, executor)
     result = NoiseResult(
         checkpoint=str(checkpoint),
         model=config.spec.family,
@@ -458,8 +534,10 @@ __all__ = [
     "DEFAULT_SIGMAS",
     "NOISE_MODALITIES",
     "EpisodeNoise",
+    "NoiseRequest",
     "NoiseResult",
     "NoiseRow",
+    "NoiseWorker",
     "add_gaussian_noise",
     "clean_logits",
     "episode_noise",

@@ -42,6 +42,17 @@ def import_ray() -> Any:
     return ray
 
 
+def quiet_without_dashboard() -> None:  # pragma: no cover - runs in every Ray worker process
+    """Ray Train's placement-group cleaner asks the dashboard's state API, every second, whether
+    the training controller is alive; a local Ray started without the dashboard has none, and the
+    cleaner says so each time (it only matters when the controller dies ungracefully)."""
+    import logging
+
+    logging.getLogger("ray.train.v2._internal.execution.controller.placement_group_cleaner").setLevel(
+        logging.ERROR
+    )
+
+
 @contextmanager
 def ray_session(address: str | None = None, *, num_cpus: int | None = None) -> Iterator[Any]:
     """Connect to the Ray cluster at `address` for the length of the block, or start a local
@@ -51,7 +62,12 @@ def ray_session(address: str | None = None, *, num_cpus: int | None = None) -> I
     if ray.is_initialized():
         yield ray
         return
-    options: dict[str, Any] = {"include_dashboard": False, "logging_level": "WARNING", "log_to_driver": True}
+    options: dict[str, Any] = {
+        "include_dashboard": False,
+        "logging_level": "WARNING",
+        "log_to_driver": True,
+        "runtime_env": {"worker_process_setup_hook": quiet_without_dashboard},
+    }
     if address is None:
         options.update(address="local", num_cpus=num_cpus)
     else:
@@ -105,6 +121,32 @@ def ray_map(
             ray.cancel(ref, force=True)
 
 
+def _run_batch(function: Callable[[Any], R], items: Sequence[Any]) -> list[R]:
+    """One Ray task's share of `ray_map_batches`: its items in order."""
+    return [function(item) for item in items]
+
+
+def contiguous_batches(count: int, batches: int) -> list[tuple[int, int]]:
+    """[start, stop) ranges that cut `count` items into `batches` contiguous runs, as even as can be."""
+    batches = max(1, min(batches, count))
+    bounds, start = [], 0
+    for index in range(batches):
+        size = count // batches + (1 if index < count % batches else 0)
+        bounds.append((start, start + size))
+        start += size
+    return bounds
+
+
+def ray_map_batches(
+    function: Callable[[Any], R], items: Sequence[Any], *, batches: int, cpus_per_job: float = 1
+) -> Generator[list[R], None, None]:
+    """`[function(item) for item in batch]` as one Ray task per contiguous batch of `items`,
+    yielded batch by batch in order: neighbouring items (one object's grasps) share a worker and
+    whatever it caches, and the per-task overhead is paid once per batch."""
+    jobs = [(function, items[start:stop]) for start, stop in contiguous_batches(len(items), batches)]
+    yield from ray_map(_run_batch, jobs, cpus_per_job=cpus_per_job)
+
+
 def ray_actor_map(
     factory: Callable[..., Any],
     factory_args: tuple[Any, ...],
@@ -148,4 +190,14 @@ def ray_actor_map(
             ray.kill(worker)
 
 
-__all__ = ["RETRIES", "RayRunError", "cluster_cpus", "import_ray", "ray_actor_map", "ray_map", "ray_session"]
+__all__ = [
+    "RETRIES",
+    "RayRunError",
+    "cluster_cpus",
+    "contiguous_batches",
+    "import_ray",
+    "ray_actor_map",
+    "ray_map",
+    "ray_map_batches",
+    "ray_session",
+]

@@ -24,6 +24,7 @@ from tqdm import tqdm
 from vtlog.atomic import is_stale, staging_path_for
 from vtlog.episode.contract import TRUTH_FILE
 from vtlog.errors import OverwriteError
+from vtlog.executors.choice import LOCAL, ExecutorChoice
 from vtlog.sim import fruit_writer, rosbag_writer, slip_writer
 from vtlog.sim.common import JobResult, single_threaded_opencv
 from vtlog.sim.errors import SimulatorError
@@ -63,6 +64,14 @@ def _run_job(kind: str, root: Path, job: Any) -> JobResult:
     return WRITERS[kind].run(job, root)
 
 
+def _run_job_on_ray(kind: str, root: Path, job: Any) -> JobResult:
+    """A job in a Ray worker, which owns one CPU: OpenCV's own thread pool would oversubscribe it."""
+    import cv2
+
+    cv2.setNumThreads(1)
+    return _run_job(kind, root, job)
+
+
 def check_tactile(tactile: TactileOptions) -> None:
     """A known renderer and calibration; for taxim, its extra installed (before anything is written)."""
     if tactile.renderer not in TACTILE_RENDERERS:
@@ -92,6 +101,7 @@ def synthesize(
     progress: bool = True,
     storage: str = "sqlite3",
     tactile: TactileOptions = DEFAULT_TACTILE,
+    executor: ExecutorChoice = LOCAL,
 ) -> SynthReport:
     """Synthesize a dataset of ``kind`` ('fruit', 'slip' or 'rosbag') into ``out_dir``.
 
@@ -100,7 +110,10 @@ def synthesize(
     ``storage`` (rosbag only): the ROS 2 bag's storage, "sqlite3" or "mcap" (a ROS 1 bag is
     always written beside it); ``tactile``: the GelSight renderer, vtlog's (default, fast) or
     taxim's with a real sensor's calibration (the `taxim` extra; same grasps, other GelSight
-    pixels). Byte-identical for the same arguments whatever ``jobs`` is.
+    pixels). Byte-identical for the same arguments whatever ``jobs`` and ``executor`` are.
+    With ``executor`` ray the plan runs as Ray tasks, one per contiguous batch of jobs (``jobs``
+    batches, or two per CPU of the cluster where ``jobs`` is 1), writing into the hidden staging
+    folder beside ``out_dir``, which must be on a file system every node sees.
     The ground truth goes
     to ``<out_dir>/vtlog_truth.json`` (+ ``vtlog_truth/``). ``episodes=4`` takes seconds.
     """
@@ -114,6 +127,7 @@ def synthesize(
     for name in chosen:
         object_class(name)
     check_tactile(tactile)
+    executor.check_available()
     out = Path(out_dir)
     _check_out_dir(out, force)
     started = time.perf_counter()
@@ -126,8 +140,10 @@ def synthesize(
     tmp = staging_path_for(out.parent, f"synth-{out.name}")
     tmp.mkdir()
     try:
-        worker: Callable[[Any], JobResult] = partial(_run_job, kind, tmp)
-        results = _map(worker, plan, jobs, progress, kind)
+        if executor.is_ray:
+            results = _map_on_ray(partial(_run_job_on_ray, kind, tmp), plan, jobs, progress, kind, executor)
+        else:
+            results = _map(partial(_run_job, kind, tmp), plan, jobs, progress, kind)
         writer.finish(results, tmp)
         truth: dict[str, dict[str, Any]] = {}
         for result in results:
@@ -161,6 +177,26 @@ def _map(
         # Forked workers inherit the imported renderers; each takes a contiguous lane of the
         # plan (whole objects), so an object's setup is built by one worker, not by all.
         return map_in_lanes(worker, plan, jobs, on_result=lambda: bar.update())
+
+
+def _map_on_ray(
+    worker: Callable[[Any], JobResult], plan: list[Any], jobs: int, progress: bool, kind: str,
+    executor: ExecutorChoice,
+) -> list[JobResult]:  # fmt: skip
+    from vtlog.executors import ray_map_batches, ray_session
+    from vtlog.executors.ray_backend import cluster_cpus
+
+    results: list[JobResult] = []
+    with (
+        ray_session(executor.ray_address),
+        tqdm(total=len(plan), disable=not progress, unit="job", desc=f"synth {kind} on ray") as bar,
+    ):
+        # Contiguous batches keep an object's grasps (and its setup) on one worker, as the lanes do.
+        batches = jobs if jobs > 1 else 2 * cluster_cpus()
+        for batch in ray_map_batches(worker, plan, batches=batches):
+            results.extend(batch)
+            bar.update(len(batch))
+    return results
 
 
 def _count(root: Path) -> tuple[int, int]:

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -105,15 +105,23 @@ def batch_inputs(model: Model, batch: dict[str, Tensor], device: torch.device) -
     return [seq("visual", spec.uses_visual), seq("tactile", spec.uses_tactile)]
 
 
-def model_logits(model: Model, task: Task, batch: dict[str, Tensor], device: torch.device) -> Tensor:
-    """Logits of a batch for a task: grasp outcome, slip, or object class (fruit)."""
+def model_logits(
+    model: Model,
+    task: Task,
+    batch: dict[str, Tensor],
+    device: torch.device,
+    forward: Callable[..., Tensor] | None = None,
+) -> Tensor:
+    """Logits of a batch for a task: grasp outcome, slip, or object class (fruit). `forward`:
+    what runs the model's forward pass (default the model; a data-parallel wrapper of it)."""
     inputs = batch_inputs(model, batch, device)
+    run = forward or model
     if isinstance(model, GraspOutcomeModel):
         if task == "fruit":
             return model.classify_object(model.embed(*inputs))
-        grasp_logits: Tensor = model(*inputs, batch["threshold"].to(device))
+        grasp_logits: Tensor = run(*inputs, batch["threshold"].to(device))
         return grasp_logits
-    slip_logits: Tensor = model(*inputs)
+    slip_logits: Tensor = run(*inputs)
     return slip_logits
 
 

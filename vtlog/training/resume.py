@@ -33,6 +33,7 @@ RESUME_KEYS = (
     "lr",
     "batch_size",
     "init_from",
+    "data_parallel_workers",  # another worker count trains on other batches
 )
 
 

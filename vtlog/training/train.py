@@ -34,12 +34,13 @@ from typing import Any
 import numpy as np
 import torch
 from torch import Tensor, nn
-from torch.utils.data import DataLoader, Dataset, TensorDataset
+from torch.utils.data import DataLoader, Dataset, DistributedSampler, TensorDataset
 from tqdm import tqdm
 
 from vtlog.atomic import remove_stale_outputs, save_figure_atomic, write_text_atomic
 from vtlog.episode import contract
 from vtlog.errors import OverwriteError
+from vtlog.executors.choice import LOCAL, ExecutorChoice
 from vtlog.models.attention import PIXEL_SCALE
 from vtlog.models.checkpoint import Model, checkpoint_config, load_checkpoint, load_weights, save_checkpoint
 from vtlog.models.errors import CheckpointError
@@ -104,6 +105,32 @@ class TrainConfig:
     register: bool = True
     resume: bool = False  # continue each split from its last complete epoch (vtlog.training.resume)
     head: str | None = None  # grasp-outcome head; None: "interval" (a fresh model) or the checkpoint's
+    executor: ExecutorChoice = (
+        LOCAL  # ray: splits as Ray tasks, or each split on `ray_workers` (vtlog.training.on_ray)
+    )
+    ray_workers: int = (
+        1  # with executor ray: data-parallel Ray Train workers per split (1: one task per split)
+    )
+    gpus_per_worker: float = 0.0
+
+
+@dataclass(frozen=True)
+class DataParallel:
+    """This process's place in a data-parallel training whose process group is set up already
+    (by Ray Train): rank 0 writes the run folder, every rank trains on its share of the batches."""
+
+    rank: int
+    world_size: int
+
+    @property
+    def writes(self) -> bool:
+        return self.rank == 0
+
+    def sum(self, values: list[float]) -> list[float]:
+        """`values` summed over every rank (each rank gets the sums)."""
+        totals = torch.tensor(values, dtype=torch.float64)
+        torch.distributed.all_reduce(totals)
+        return [float(v) for v in totals]
 
 
 @dataclass
@@ -191,6 +218,19 @@ def _check(config: TrainConfig) -> None:
         parse_split(config.split)
     if config.device.startswith("cuda") and not torch.cuda.is_available():
         raise TrainingError("--device cuda was asked for but torch sees no CUDA device; use --device cpu")
+    if config.ray_workers < 1 or config.gpus_per_worker < 0:
+        raise TrainingError(
+            f"--workers must be at least 1 and --gpus-per-worker at least 0 on Ray, got "
+            f"{config.ray_workers} and {config.gpus_per_worker}"
+        )
+    if not config.executor.is_ray and (config.ray_workers > 1 or config.gpus_per_worker > 0):
+        raise TrainingError("Ray Train workers and --gpus-per-worker only apply with --executor ray")
+    if config.executor.is_ray and config.ray_workers > 1 and config.task == "fruit":
+        raise TrainingError(
+            "--task fruit trains a small head on embeddings computed once; it does not run data-parallel: "
+            "drop --workers (its splits still run as Ray tasks)"
+        )
+    config.executor.check_available()
     if config.resume and config.force:
         raise TrainingError(
             "--resume continues the run in the folder and --force replaces it: pass one of them"
@@ -381,8 +421,10 @@ def _run_epoch(
     optimiser: torch.optim.Optimizer | None,
     description: str,
     progress: bool,
+    total: Callable[[list[float]], list[float]] | None = None,
 ) -> tuple[float, float]:
-    """One pass; returns (mean loss, accuracy). Trains when an optimiser is given."""
+    """One pass; returns (mean loss, accuracy). Trains when an optimiser is given. `total`: sums
+    (loss, correct, seen) over the ranks of a data-parallel run, each of which saw a share."""
     loss_sum, correct, seen = 0.0, 0, 0
     bar = tqdm(loader, desc=description, disable=not progress, leave=False, unit="batch")
     for batch in bar:
@@ -398,6 +440,9 @@ def _run_epoch(
         correct += int((logits.argmax(dim=1) == target).sum())
         seen += n
         bar.set_postfix(loss=f"{loss_sum / seen:.3f}", acc=f"{correct / seen:.3f}")
+    if total is not None:
+        loss_sum, correct_sum, seen_sum = total([loss_sum, float(correct), float(seen)])
+        return loss_sum / max(1.0, seen_sum), correct_sum / max(1.0, seen_sum)
     return loss_sum / max(1, seen), correct / max(1, seen)
 
 
@@ -416,6 +461,7 @@ class _Learner:
     step: Step
     optimiser: torch.optim.Optimizer
     standardised: tuple[Tensor, Tensor] | None = None
+    sampler: DistributedSampler[Any] | None = None  # a data-parallel rank's share, reshuffled every epoch
 
 
 def _split_datasets(
@@ -487,28 +533,42 @@ def _model_learner(
     batch_size: int,
     lr: float,
     generator: torch.Generator,
+    parallel: DataParallel | None = None,
 ) -> _Learner:
-    """The grasp and slip tasks: the whole model (or its heads with --freeze-encoders) trains on frames."""
+    """The grasp and slip tasks: the whole model (or its heads with --freeze-encoders) trains on
+    frames. Data-parallel (`parallel`): each rank trains on its share of every epoch's shuffled
+    episodes, `batch_size` per rank, and DistributedDataParallel averages the gradients."""
     options: dict[str, Any] = {
         "num_workers": config.workers,
         "persistent_workers": config.workers > 0,
         "pin_memory": device.type == "cuda",
     }
-    train_loader = DataLoader(
-        datasets["train"], batch_size=batch_size, shuffle=True, generator=generator, **options
-    )
-    val_loader = DataLoader(datasets["val"], batch_size=batch_size, **options)
-    task, label_key = config.task, datasets["train"].label_key
-
-    def step(batch: Any) -> tuple[Tensor, Tensor]:
-        return model_logits(model, task, batch, device), batch[label_key].to(device)
-
     if config.freeze_encoders:
         for name, parameter in model.named_parameters():
             if name.startswith(("visual_encoder.", "tactile_encoder.")):
                 parameter.requires_grad_(False)
+    sampler: DistributedSampler[Any] | None = None
+    forward: nn.Module = model
+    if parallel is None:
+        train_loader = DataLoader(
+            datasets["train"], batch_size=batch_size, shuffle=True, generator=generator, **options
+        )
+    else:
+        seed = int(torch.randint(2**31 - 1, (1,), generator=generator))  # the same on every rank
+        sampler = DistributedSampler(
+            datasets["train"], num_replicas=parallel.world_size, rank=parallel.rank, shuffle=True, seed=seed
+        )
+        train_loader = DataLoader(datasets["train"], batch_size=batch_size, sampler=sampler, **options)
+        # Unused parameters: the object-class head is not on the outcome's path.
+        forward = nn.parallel.DistributedDataParallel(model, find_unused_parameters=True)
+    val_loader = DataLoader(datasets["val"], batch_size=batch_size, **options)
+    task, label_key = config.task, datasets["train"].label_key
+
+    def step(batch: Any) -> tuple[Tensor, Tensor]:
+        return model_logits(model, task, batch, device, forward=forward), batch[label_key].to(device)
+
     trainable = [p for p in model.parameters() if p.requires_grad]
-    return _Learner(train_loader, val_loader, step, torch.optim.Adam(trainable, lr=lr))
+    return _Learner(train_loader, val_loader, step, torch.optim.Adam(trainable, lr=lr), sampler=sampler)
 
 
 def _training_info(
@@ -590,21 +650,28 @@ def _train_epochs(
     echo: Callable[[str], None],
     generator: torch.Generator,
     first_epoch: int = 1,
+    parallel: DataParallel | None = None,
 ) -> None:
     """Train and validate every epoch from `first_epoch`; save `best` (highest validation
-    accuracy) and `last` with the training state a resumed run continues from."""
+    accuracy) and `last` with the training state a resumed run continues from. Data-parallel,
+    every rank validates on the whole validation set and only rank 0 writes."""
     name = result.name
+    writes = parallel is None or parallel.writes
     best_accuracy = result.best_val_accuracy if first_epoch > 1 else -1.0
     plotted = time.monotonic()
     for epoch in range(first_epoch, config.epochs + 1):
         started = time.perf_counter()
         _train_mode(model, config)
+        if learner.sampler is not None:
+            learner.sampler.set_epoch(epoch)
         train_loss, train_acc = _run_epoch(
             learner.train_loader, learner.step, learner.optimiser, f"{name} epoch {epoch}/{config.epochs}",
-            config.progress,
+            config.progress and writes, None if parallel is None else parallel.sum,
         )  # fmt: skip
         model.eval()
-        val_loss, val_acc = _run_epoch(learner.val_loader, learner.step, None, "validation", config.progress)
+        val_loss, val_acc = _run_epoch(
+            learner.val_loader, learner.step, None, "validation", config.progress and writes
+        )
         seconds = time.perf_counter() - started
         result.history.append(EpochMetrics(epoch, train_loss, train_acc, val_loss, val_acc, seconds))
         echo(
@@ -615,6 +682,8 @@ def _train_epochs(
         if val_acc > best_accuracy:
             best_accuracy = val_acc
             result.best_epoch, result.best_val_accuracy = epoch, val_acc
+        if not writes:
+            continue
         state = _training_state(result, learner, generator, model, epoch).to_bytes()  # before folding
         with _folded_standardisation(model, learner.standardised):
             model.cpu()
@@ -669,14 +738,20 @@ def train_split(
     object_classes: tuple[str, ...],
     cache: FrameCache,
     echo: Callable[[str], None] = print,
+    parallel: DataParallel | None = None,
 ) -> SplitResult:
     """Train one model on one split; writes best/, last/, metrics.csv, metrics.png, test.json.
     With `config.resume` a split continues from its last complete epoch (a finished one is only
-    scored again)."""
+    scored again). `parallel`: this process is one rank of a data-parallel training (rank 0
+    writes and reports; the SplitResult of the other ranks has no test score)."""
     seed_everything(config.seed + split_index)
     device = torch.device(config.device)
     run_dir.mkdir(parents=True, exist_ok=True)
-    remove_stale_outputs(run_dir)  # what a killed run left
+    writes = parallel is None or parallel.writes
+    if writes:
+        remove_stale_outputs(run_dir)  # what a killed run left
+    else:
+        echo = _silent
     model, origin = _build_model(config, object_classes)
     model.to(device)
     lr = config.lr if config.lr is not None else default_lr(origin["preset"])
@@ -685,6 +760,8 @@ def train_split(
     generator = torch.Generator().manual_seed(config.seed + split_index)
     result = SplitResult(split.name, run_dir, run_dir / "best", run_dir / "last")
     plain = _training_info(config, split, split_index, datasets, object_classes, origin, lr, batch_size, None)
+    if parallel is not None:
+        plain["data_parallel_workers"] = parallel.world_size  # batch_size is per worker
     resumed = read_resume_point(result.last, plain) if config.resume else None
     if resumed is not None:
         pixel_means = resumed[1].get("pixel_mean")
@@ -698,17 +775,21 @@ def train_split(
         assert isinstance(model, GraspOutcomeModel)
         learner = _fruit_head_learner(config, model, datasets, device, batch_size, lr, generator)
     else:
-        learner = _model_learner(config, model, datasets, device, batch_size, lr, generator)
+        learner = _model_learner(config, model, datasets, device, batch_size, lr, generator, parallel)
     first_epoch = 1
     if resumed is not None:
         _resume(model, learner, generator, resumed[0], result)
         first_epoch = resumed[0].epoch + 1
         echo(f"{split.name}: resuming after epoch {resumed[0].epoch} of {config.epochs}")
     info = {**plain, "pixel_mean": pixel_means}
-    _train_epochs(config, model, learner, info, result, device, echo, generator, first_epoch)
-    if split.test:
+    _train_epochs(config, model, learner, info, result, device, echo, generator, first_epoch, parallel)
+    if split.test and writes:
         _score_test(config, datasets["test"], result, batch_size, echo)
     return result
+
+
+def _silent(_: str) -> None:
+    """The echo of a data-parallel rank other than 0 (rank 0 speaks for the run)."""
 
 
 def train(config: TrainConfig, echo: Callable[[str], None] = print) -> TrainResult:
@@ -727,6 +808,10 @@ def train(config: TrainConfig, echo: Callable[[str], None] = print) -> TrainResu
 
 
 def _train(config: TrainConfig, echo: Callable[[str], None]) -> TrainResult:
+    if config.executor.is_ray:
+        from vtlog.training.on_ray import absolute_paths
+
+        config = absolute_paths(config)
     records = task_records(list_episodes(config.data_dir), config.task, config.data_dir)
     splits = make_splits(records, config.split or DEFAULT_SPLIT, config.seed)
     if config.task == "fruit":
@@ -739,10 +824,18 @@ def _train(config: TrainConfig, echo: Callable[[str], None]) -> TrainResult:
         object_classes = object_classes_of(splits[0].train)
     cache = FrameCache(config.cache_dir or default_cache_dir())
     config.run_dir.mkdir(parents=True, exist_ok=True)
-    results = []
-    for index, split in enumerate(splits):
-        folder = config.run_dir / f"split_{index}" if len(splits) > 1 else config.run_dir
-        results.append(train_split(config, split, index, folder, object_classes, cache, echo))
+    folders = [
+        config.run_dir / f"split_{i}" if len(splits) > 1 else config.run_dir for i in range(len(splits))
+    ]
+    if config.executor.is_ray:
+        from vtlog.training.on_ray import train_splits_on_ray
+
+        results = train_splits_on_ray(config, splits, object_classes, folders, echo)
+    else:
+        results = [
+            train_split(config, split, index, folder, object_classes, cache, echo)
+            for index, (split, folder) in enumerate(zip(splits, folders, strict=True))
+        ]
     result = TrainResult(config.run_dir, config.task, config.family, results)
     if len(results) > 1 and result.test_accuracies:
         accuracies = result.test_accuracies
@@ -759,6 +852,7 @@ def _train(config: TrainConfig, echo: Callable[[str], None]) -> TrainResult:
 __all__ = [
     "DEFAULT_BATCH",
     "MODALITIES",
+    "DataParallel",
     "EpochMetrics",
     "SplitResult",
     "TrainConfig",
