@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import os
 import signal
+import time
 from pathlib import Path
 
 
@@ -30,3 +31,11 @@ class Squarer:
 
 def raise_value_error(text: str) -> None:
     raise ValueError(text)
+
+
+def record_span(folder: str, index: int, seconds: float) -> int:
+    """Sleep `seconds`, writing when this job started and ended to `folder`/<index>; return index."""
+    start = time.monotonic()
+    time.sleep(seconds)
+    Path(folder, str(index)).write_text(f"{start} {time.monotonic()}")
+    return index

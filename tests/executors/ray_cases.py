@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import hashlib
 from collections.abc import Iterator
+from itertools import pairwise
 from pathlib import Path
 from typing import Any
 
@@ -20,7 +21,7 @@ from click.testing import CliRunner
 
 from converters.pipeline import convert_sources
 from tests.converters.source_fixtures import make_fruit_dataset, make_li_dataset
-from tests.executors.crashing_jobs import Squarer, die_on_first_attempt, raise_value_error
+from tests.executors.crashing_jobs import Squarer, die_on_first_attempt, raise_value_error, record_span
 from vtlog.episode import Episode, contract
 from vtlog.executors import ExecutorChoice, ray_actor_map, ray_map, ray_session
 from vtlog.executors.ray_backend import RETRIES
@@ -175,3 +176,11 @@ def test_a_worker_killed_during_a_task_or_an_actor_call_is_retried(tmp_path: Pat
 def test_a_job_that_raises_gives_back_its_own_exception() -> None:
     with pytest.raises(ValueError, match="this job's own problem"):
         list(ray_map(raise_value_error, [("this job's own problem",)]))
+
+
+def test_ray_map_runs_at_most_max_in_flight_jobs_at_once_and_keeps_their_order(tmp_path: Path) -> None:
+    # time.monotonic is one clock for every process of this machine, so the spans compare.
+    results = list(ray_map(record_span, [(str(tmp_path), i, 0.2) for i in range(4)], max_in_flight=1))
+    assert results == [0, 1, 2, 3]
+    spans = sorted(tuple(map(float, (tmp_path / str(i)).read_text().split())) for i in range(4))
+    assert all(end <= next_start for (_, end), (next_start, _) in pairwise(spans))

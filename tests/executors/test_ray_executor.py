@@ -21,7 +21,7 @@ pytest.importorskip("ray", reason="the Ray executor needs the ray extra: pip ins
 
 REPO = Path(__file__).resolve().parents[2]
 CASES = Path(__file__).with_name("ray_cases.py")
-EXPECTED_CASES = 5
+EXPECTED_CASES = 6
 
 
 def test_the_ray_cases_pass_in_a_process_of_their_own() -> None:

@@ -82,18 +82,38 @@ def _raise_from(ray: Any, err: Exception, job: int) -> None:
 
 
 def ray_map(
-    function: Callable[..., R], jobs: Sequence[tuple[Any, ...]], *, cpus_per_job: float = 1
+    function: Callable[..., R],
+    jobs: Sequence[tuple[Any, ...]],
+    *,
+    cpus_per_job: float = 1,
+    max_in_flight: int | None = None,
 ) -> Generator[R, None, None]:
-    """`function(*job)` for every job as a Ray task, yielded in job order. Closing the iterator
-    early cancels the jobs not yet finished (a run that stops at its first failure)."""
+    """`function(*job)` for every job as a Ray task, yielded in job order; at most
+    `max_in_flight` tasks submitted and unfinished at once (None: every job at once). Closing
+    the iterator early cancels the jobs not yet finished (a run that stops at its first failure)."""
     ray = import_ray()
     remote = ray.remote(max_retries=RETRIES, num_cpus=cpus_per_job)(function)
-    refs = [remote.remote(*job) for job in jobs]
+    limit = len(jobs) if max_in_flight is None else max(1, max_in_flight)
+    refs: list[Any] = []
+    running: set[Any] = set()
+
+    def top_up() -> None:
+        while len(refs) < len(jobs) and len(running) < limit:
+            ref = remote.remote(*jobs[len(refs)])
+            refs.append(ref)
+            running.add(ref)
+
     done = 0
     try:
-        for index, ref in enumerate(refs):
+        top_up()
+        for index in range(len(jobs)):
+            # A later job that finishes first frees its slot for the next one at once.
+            while refs[index] in running:
+                ready, _ = ray.wait(list(running), num_returns=1)
+                running.difference_update(ready)
+                top_up()
             try:
-                result: R = ray.get(ref)
+                result: R = ray.get(refs[index])
             except ray.exceptions.RayError as err:
                 _raise_from(ray, err, index)
             done += 1
