@@ -197,8 +197,9 @@ def convert_sources(
     update `out/manifest.jsonl`.
 
     `jobs` worker processes (default: CPU count), or one Ray task per episode with
-    `executor` ray (`jobs` then caps the CPUs of a local Ray it starts). Episodes whose manifest fingerprint matches
-    their sources are skipped unless `force`. Without `keep_going` the first failure stops
+    `executor` ray (`jobs` then caps the episodes converted at once, and the CPUs of a local
+    Ray it starts). Episodes whose manifest fingerprint matches their sources are skipped
+    unless `force`. Without `keep_going` the first failure stops
     the run and nothing is written; with it, the others are converted and the failures are
     listed. Whole-source errors (unknown layout, no label files) raise SourceFormatError.
     """
@@ -380,7 +381,9 @@ def _run_on_ray(
 
     with ray_session(executor.ray_address, num_cpus=jobs):
         results = ray_map(
-            _convert_one, [(task, staging.resolve() / task.source.output_name) for task in tasks]
+            _convert_one,
+            [(task, staging.resolve() / task.source.output_name) for task in tasks],
+            max_in_flight=jobs,
         )
         try:
             for task, result in zip(tasks, results, strict=False):
@@ -410,11 +413,18 @@ def _entry(task: _Task, converted: ConvertedEpisode, size: int) -> ManifestEntry
     )
 
 
-def convert_all(sources: Sequence[Path], out: Path, *, jobs: int = 2, progress: bool = False) -> int:
+def convert_all(
+    sources: Sequence[Path],
+    out: Path,
+    *,
+    jobs: int = 2,
+    progress: bool = False,
+    executor: ExecutorChoice = LOCAL,
+) -> int:
     """Convert every episode of `sources` into `out` or raise a VtlogError naming the failures;
     returns the number of episodes converted (vtlog's demo and benchmarks call this through
-    `vtlog.episode.conversion.ConvertSources`)."""
-    summary = convert_sources(sources, out, jobs=jobs, progress=progress)
+    `vtlog.episode.conversion.ConvertSources` and `ConvertOn`)."""
+    summary = convert_sources(sources, out, jobs=jobs, progress=progress, executor=executor)
     if not summary.ok:
         raise VtlogError("conversion failed: " + "; ".join(str(f) for f in summary.failed), path=out)
     return len(summary.converted)

@@ -63,10 +63,10 @@ from vtlog_cli.executor_options import executor_choice, executor_options
 )  # fmt: skip
 @click.option(
     "--jobs",
-    type=int,
-    default=1,
-    show_default=True,
-    help="Worker processes (each loads the model); with --executor ray, Ray actors (default: one per CPU).",
+    type=click.IntRange(min=1),
+    default=None,
+    help="Worker processes (each loads the model; default 1); with --executor ray, Ray actors (default: one "
+    "per CPU of the cluster).",
 )
 @click.option(
     "--truth",
@@ -77,7 +77,7 @@ from vtlog_cli.executor_options import executor_choice, executor_options
 @executor_options
 def replay(
     data: tuple[Path, ...], model: str, checkpoint: Path | None, out_dir: Path, thresholds: str, rule: str,
-    margin: float | None, device: str, precision: str, jobs: int, truth: Path | None, force: bool, executor: str,
+    margin: float | None, device: str, precision: str, jobs: int | None, truth: Path | None, force: bool, executor: str,
     ray_address: str | None,
 ) -> None:  # fmt: skip
     """Replay episodes through a trained grasp model: decisions, report, annotated copies."""

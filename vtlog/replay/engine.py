@@ -444,15 +444,15 @@ def replay_episodes(
     margin: float | None = None,
     device: str = "cpu",
     precision: str = "auto",
-    jobs: int = 1,
+    jobs: int | None = None,
     overwrite: bool = False,
     progress: bool = True,
     executor: ExecutorChoice = LOCAL,
 ) -> ReplayResult:
     """Replay every episode found under `data`; bad episodes are reported and skipped.
     `precision`: auto (bf16 where the device computes it natively, else fp32), fp32 or bf16. With
-    `executor` ray, `jobs` Ray actors (default: one per CPU of the cluster) each load the model
-    once and replay their share; the results are the same as a local run's."""
+    `executor` ray, `jobs` Ray actors (None: one per CPU of the cluster; locally None is one
+    process) each load the model once and replay their share; the results are the same as a local run's."""
     if rule not in RULES:
         raise ReplayError(f"unknown rule {rule!r}; use one of {', '.join(RULES)}")
     if precision not in PRECISION_REQUESTS:
@@ -500,7 +500,7 @@ def _run_all(
     checkpoint: Path,
     settings: ReplaySettings,
     device: str,
-    jobs: int,
+    jobs: int | None,
     progress: bool,
     calibration: Sequence[tuple[Path, GraspInputs]],
     loaded: tuple[GraspOutcomeModel, CheckpointConfig],
@@ -516,7 +516,7 @@ def _run_all(
                 yield result
                 bar.update()
             return
-        if jobs <= 1:
+        if jobs is None or jobs <= 1:
             tune_allocator()
             replayer = Replayer(
                 checkpoint, settings, device=device, calibration=calibration_inputs_only, loaded=loaded
@@ -550,7 +550,7 @@ def _run_on_ray(
     checkpoint: Path,
     settings: ReplaySettings,
     device: str,
-    jobs: int,
+    jobs: int | None,
     calibration: Sequence[GraspInputs],
     executor: ExecutorChoice,
 ) -> Iterator[EpisodeReplay | ReplayFailure]:
@@ -560,7 +560,7 @@ def _run_on_ray(
 
     with ray_session(executor.ray_address):
         cpus = cluster_cpus()
-        actors = jobs if jobs > 1 else cpus
+        actors = max(1, jobs) if jobs is not None else cpus
         threads = max(1, cpus // actors)
         yield from ray_actor_map(
             make_worker_replayer, (checkpoint, settings, device, threads, calibration), "replay_or_failure", work,
