@@ -229,3 +229,63 @@ def bench_learn(
             write_text_atomic(out_dir / "learn.json", json.dumps(result.to_json(), indent=2))
     click.echo("")
     click.echo(result.table())
+
+
+@bench.command("scale")
+@click.option(
+    "--episodes", type=click.IntRange(min=1), default=8, show_default=True, help="Simulated grasps."
+)
+@click.option("--kind", type=click.Choice(["fruit", "rosbag"]), default="fruit", show_default=True)
+@click.option("--seed", type=int, default=0, show_default=True)
+@click.option(
+    "--workers", default="1,2", show_default=True,
+    help="Comma-separated worker counts, each timed locally and on Ray (a local Ray of the largest).",
+)  # fmt: skip
+@click.option(
+    "--repeats", type=click.IntRange(min=1), default=1, show_default=True, help="Runs each; the best counts."
+)
+@click.option(
+    "-o", "--output", "out_dir", type=click.Path(path_type=Path, file_okay=False), default=None,
+    help="Keep the simulated data, every run's outputs and scale.json here [a temporary folder, removed].",
+)  # fmt: skip
+@click.option(
+    "--json", "json_path", type=click.Path(path_type=Path, dir_okay=False), default=None,
+    help="Where to write the report as JSON [OUT/scale.json with -o, else ./scale.json].",
+)  # fmt: skip
+def bench_scale(
+    episodes: int,
+    kind: str,
+    seed: int,
+    workers: str,
+    repeats: int,
+    out_dir: Path | None,
+    json_path: Path | None,
+) -> None:
+    """Episodes/s of `convert` and `replay` on the local pool and on Ray at each worker count,
+    side by side in one run on the same simulated data; Ray's start-up and its overhead per
+    task and per actor call; whether every run's outputs equal the local one-worker run's."""
+    import json
+    from dataclasses import replace
+
+    from converters.pipeline import convert_all
+    from vtlog.atomic import write_text_atomic
+    from vtlog.benchmarks.scale import run_scale_bench
+
+    try:
+        counts = sorted({int(w) for w in workers.split(",") if w.strip()})
+    except ValueError as err:
+        raise click.BadParameter(
+            f"{workers!r}: use comma-separated integers, e.g. 1,2", param_hint="--workers"
+        ) from err
+    if not counts or counts[0] < 1:
+        raise click.BadParameter(f"{workers!r}: worker counts are 1 or more", param_hint="--workers")
+    result = run_scale_bench(
+        convert_all, episodes=episodes, kind=kind, seed=seed, workers=counts, repeats=repeats, out=out_dir,
+        progress=lambda msg: click.echo(msg, err=True),
+    )  # fmt: skip
+    result = replace(result, command="vtlog " + " ".join(shlex.quote(a) for a in sys.argv[1:]))
+    target = json_path or (out_dir / "scale.json" if out_dir is not None else Path("scale.json"))
+    write_text_atomic(target, json.dumps(result.to_json(), indent=2))
+    for line in result.table():
+        click.echo(line)
+    click.echo(f"report: {target}")

@@ -6,7 +6,10 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
+
+if TYPE_CHECKING:
+    from vtlog.executors.choice import ExecutorChoice
 
 
 class ConvertSources(Protocol):
@@ -15,6 +18,15 @@ class ConvertSources(Protocol):
 
     def __call__(
         self, sources: Sequence[Path], out: Path, *, jobs: int = 2, progress: bool = False
+    ) -> int: ...
+
+
+class ConvertOn(Protocol):
+    """`ConvertSources` on a chosen executor: `jobs` processes locally, at most `jobs` episodes
+    at once on Ray (`vtlog bench scale`)."""
+
+    def __call__(
+        self, sources: Sequence[Path], out: Path, *, jobs: int = 2, executor: ExecutorChoice
     ) -> int: ...
 
 
