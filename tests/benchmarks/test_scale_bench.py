@@ -37,6 +37,9 @@ def test_bench_scale_reports_every_rate_the_overhead_and_identical_outputs(tmp_p
     assert set(rows) == set(product(("convert", "replay"), ("local", "ray"), (1, 2)))
     for row in rows.values():
         assert row["episodes"] == 2 and row["seconds"] > 0 and row["episodes_per_s"] > 0
+        # The CPU of local runs only: Ray's workers are not the bench's children.
+        assert (row["cpu_s"] > 0) if row["executor"] == "local" else row["cpu_s"] is None
+    assert min(report["cpu_per_episode_s"].values()) > 0
     assert report["identical"] == {"convert": True, "replay": True}
     ray = report["ray"]
     assert ray["start_s"] > 0 and ray["actor_start_s"] > 0

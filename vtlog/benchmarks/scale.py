@@ -58,6 +58,9 @@ class ScaleRow:
     seconds: float
     load_1min: float
     """The 1-minute load average when the run ended."""
+    cpu_s: float | None
+    """CPU seconds of this process and its worker processes (local runs; Ray's workers are not
+    this process's children): the work's own cost, whatever else the machine runs."""
 
     @property
     def episodes_per_s(self) -> float:
@@ -114,10 +117,15 @@ class ScaleBenchResult:
         local = self.row(stage, "local", self.workers[0])
         return local.seconds * local.workers / local.episodes
 
+    def cpu_per_episode_s(self, stage: str) -> float:
+        """CPU seconds per episode of `stage` on the local pool, the least of its runs."""
+        return min(r.cpu_s / r.episodes for r in self.rows if r.stage == stage and r.cpu_s is not None)
+
     def to_json(self) -> dict[str, Any]:
         data = asdict(self)
         for row, raw in zip(self.rows, data["rows"], strict=True):
             raw["episodes_per_s"] = row.episodes_per_s
+        data["cpu_per_episode_s"] = {stage: self.cpu_per_episode_s(stage) for stage in STAGES}
         return data
 
     def table(self) -> Iterator[str]:
@@ -158,6 +166,12 @@ class ScaleBenchResult:
             yield (
                 f"{stage}: x{low} -> x{high} speed-up {speedups}; ray x{high} takes {against:.2f}x local's time; "
                 f"1-minute load after each run {loads}"
+            )
+        for stage in STAGES:
+            cpu = self.cpu_per_episode_s(stage)
+            yield (
+                f"{stage}: {cpu:.2f} CPU-s per episode locally (this process and its workers), so at most "
+                f"{self.usable_cpus / cpu:.2f} episodes/s on this machine's {self.usable_cpus} CPUs were they idle"
             )
         o = self.ray
         yield (
@@ -208,6 +222,16 @@ def _timed(work: Callable[[], Any]) -> tuple[float, Any]:
     start = time.perf_counter()
     value = work()
     return time.perf_counter() - start, value
+
+
+def _cpu_seconds() -> float:
+    """User and system CPU seconds of this process and of its children that have ended."""
+    import resource
+
+    return sum(
+        usage.ru_utime + usage.ru_stime
+        for usage in (resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN))
+    )
 
 
 def measure_ray_overhead(
@@ -298,12 +322,15 @@ def run_scale_bench(
         save_checkpoint(model, checkpoint_config(model), checkpoint)
         thresholds = np.arange(4.0, 17.0)
 
-        def once(stage: str, executor: ExecutorChoice, count: int) -> tuple[float, int, dict[str, str]]:
+        def once(
+            stage: str, executor: ExecutorChoice, count: int
+        ) -> tuple[float, float, int, dict[str, str]]:
             folder = root / f"{stage}-{executor.kind}-{count}"
             shutil.rmtree(folder, ignore_errors=True)
+            cpu = _cpu_seconds()
             if stage == "convert":
                 seconds, done = _timed(lambda: convert([sim], folder, jobs=count, executor=executor))
-                return seconds, done, tree_digest(folder)
+                return seconds, _cpu_seconds() - cpu, done, tree_digest(folder)
             seconds, result = _timed(
                 lambda: replay_episodes(
                     [root / f"convert-local-{counts[0]}"], model=str(checkpoint), out_dir=folder,
@@ -312,18 +339,19 @@ def run_scale_bench(
             )  # fmt: skip
             if result.failures:
                 raise VtlogError(f"bench scale: replay failed on {result.failures[0]}")
+            cpu = _cpu_seconds() - cpu
             probabilities = {e.episode_id: repr(e.probabilities) for e in result.episodes}
-            return seconds, len(result.episodes), {**replayed_content(folder), **probabilities}
+            return seconds, cpu, len(result.episodes), {**replayed_content(folder), **probabilities}
 
         def run(stage: str, executor: ExecutorChoice, count: int) -> None:
             progress(f"{stage} on {executor.kind} with {count} worker(s)")
             timings = [once(stage, executor, count) for _ in range(repeats)]
-            digests[stage][(executor.kind, count)] = timings[-1][2]
-            if any(t[2] != timings[-1][2] for t in timings):
-                digests[stage][(executor.kind, count)] = {}  # a repeat that differs fails the check
-            rows.append(
-                ScaleRow(stage, executor.kind, count, timings[-1][1], min(t[0] for t in timings), _load())
-            )
+            seconds, cpu, done, digest = min(timings, key=lambda t: t[0])
+            if any(t[3] != digest for t in timings):
+                digest = {}  # a repeat that differs fails the check
+            digests[stage][(executor.kind, count)] = digest
+            own_cpu = cpu if executor.kind == "local" else None
+            rows.append(ScaleRow(stage, executor.kind, count, done, seconds, _load(), own_cpu))
 
         for stage in STAGES:
             for count in counts:
