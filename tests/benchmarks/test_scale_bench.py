@@ -46,7 +46,7 @@ def test_bench_scale_reports_every_rate_the_overhead_and_identical_outputs(tmp_p
     assert min(ray["task_ms"], ray["serial_task_ms"], ray["actor_call_ms"]) > 0
     assert report["usable_cpus"] >= 1 and report["cpu_model"]
 
-    assert "episodes/s" in child.stdout and "identical to local x1" in child.stdout, output[-6000:]
+    assert "episodes/s" in child.stdout and "byte-identical to local x1" in child.stdout, output[-6000:]
     assert child.stdout.startswith("$ vtlog bench scale --episodes 2")
     assert "convert on ray with 2 worker(s)" in child.stderr  # progress goes to stderr
     if child.returncode != 0:

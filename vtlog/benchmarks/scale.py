@@ -153,7 +153,12 @@ class ScaleBenchResult:
             rates = "".join(
                 f"{self.row(stage, way, w).episodes_per_s:>11.2f}" for way in ways for w in workers
             )
-            check = f"identical to local x{low}" if self.identical[stage] else f"DIFFER from local x{low}"
+            same = (
+                f"byte-identical to local x{low}"
+                if stage == "convert"
+                else f"identical to local x{low} but for each decision's measured latency"
+            )
+            check = same if self.identical[stage] else f"DIFFER from local x{low}"
             yield f"{stage:<10}{rates}  {check}"
         yield ""
         for stage in STAGES:
