@@ -1,4 +1,5 @@
-"""`vtlog calibrate gelsight`: a GelSight's lookup from colour change to surface gradient."""
+"""`vtlog calibrate gelsight`: a GelSight's regression from colour change and pixel position to
+surface gradient."""
 
 from __future__ import annotations
 
@@ -49,5 +50,8 @@ def gelsight(frames: Path, ball_radius: float, pixel_mm: float, out: Path) -> No
         f"held-out check (fit on {check.fitted} presses, scored on {check.held_out}): contact circle "
         f"median IoU {check.median_iou:.2f}, max depth vs contact radius Spearman {check.spearman:.2f}"
     )
-    fit_calibration(no_contact, presses, ball_radius_mm=ball_radius, pixel_mm=pixel_mm).save(out)
-    click.echo(f"wrote {out} (fitted on all {len(presses)} presses)")
+    calibration = fit_calibration(no_contact, presses, ball_radius_mm=ball_radius, pixel_mm=pixel_mm)
+    calibration.save(out)
+    click.echo(
+        f"wrote {out} (fitted on all {len(presses)} presses, contact fraction {calibration.contact_fraction:g})"
+    )

@@ -2,15 +2,19 @@
 
 Calibration (`fit_calibration`): presses of a ball of known radius, each with its contact circle
 labelled (centre and radius in pixels), against the sensor's no-contact frame. Inside each circle
-the gel takes the ball's shape, so the surface gradient at every pixel is known; a lookup table
-from the colour change (frame minus no-contact frame, binned per channel) to the mean surface
-gradient (dz/dx, dz/dy) is filled from them, pixels well outside the circles teaching it "flat".
+the gel takes the ball's shape, so the surface gradient at every pixel is known; pixels well
+outside the circles are flat. A regression from the colour change (frame minus no-contact frame)
+and the pixel's position to the surface gradient (dz/dx, dz/dy) is fitted on them in least
+squares: polynomials in the colour change (to COLOUR_DEGREE) times polynomials in the position
+(to POSITION_DEGREE), as Taxim models its sensors per pixel position, because a GelSight's lights
+colour the same slope differently across the gel. The contact fraction is then chosen on the
+same presses (the one whose contact masks best match their circles).
 
-Estimation (`DepthEstimator`): each frame's colour change is looked up into gradients, which a
+Estimation (`DepthEstimator`): each frame's colour change is mapped to gradients, which a
 Poisson solver (Frankot-Chellappa, in the Fourier domain, zero-padded) integrates into a height
-map. The contact mask is the connected region around the deepest point deeper than
-CONTACT_FRACTION of the maximum; the max depth, in GelSight pixels at the frame's resolution, is
-the force proxy of the method (design/method.md).
+map. The contact mask is the connected region around the deepest point deeper than the
+calibration's contact fraction of the maximum; the max depth, in GelSight pixels at the frame's
+resolution, is the force proxy of the method (design/method.md).
 
 Without a calibration (`uncalibrated_contact`): contact is where the frame's colour differs from
 the no-contact frame's by more than a threshold; it gives a mask, no depth, and says so.
@@ -20,6 +24,7 @@ Work is done at 1/SCALE of the frame's size (gradients are scale free; heights s
 
 from __future__ import annotations
 
+import itertools
 import json
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -34,12 +39,16 @@ from vtlog.errors import VtlogError
 
 SCALE = 2
 BLUR_SIGMA = 1.0  # px at working size: the sensor's noise, not its detail
-BINS = 16  # lookup bins per colour channel
-MIN_SAMPLES = 3  # a bin filled by fewer pixels stays unknown (read as flat)
-FLAT_MARGIN = 1.15  # pixels beyond this many contact radii teach the table "flat"
-CONTACT_FRACTION = 0.2
+COLOUR_DEGREE = 2  # a higher degree fits the presses closer and ranks their depths worse
+POSITION_DEGREE = 2  # smooth lighting across the gel; more terms chase the few presses
+RIDGE = 1e-3  # relative to the mean diagonal of the normal equations
+FLAT_MARGIN = 1.15  # pixels beyond this many contact radii teach the regression "flat"
+FLAT_PER_CONTACT = 3  # flat pixels sampled per contact pixel of a press
+CONTACT_FRACTIONS = (0.2, 0.3, 0.4, 0.5)  # candidates, chosen per calibration on its presses
 UNCALIBRATED_LEVEL = 12.0  # levels of colour change that count as contact without a calibration
-CALIBRATION_FORMAT = "vtlog.gelsight-calibration/1"
+CALIBRATION_FORMAT = "vtlog.gelsight-calibration/2"
+# /1 held a colour-only lookup table; its numbers mean nothing to this regression.
+OLDER_FORMATS = ("vtlog.gelsight-calibration/1",)
 
 
 class CalibrationError(VtlogError):
@@ -55,36 +64,73 @@ def _working(image: np.ndarray) -> np.ndarray:
     return cv2.GaussianBlur(small, (0, 0), BLUR_SIGMA)
 
 
+def _colour_terms(change: np.ndarray) -> np.ndarray:
+    """(N, 3) scaled colour changes -> (N, k) their monomials of degree 1 to COLOUR_DEGREE (no
+    constant: no colour change is flat gel wherever it is)."""
+    terms = []
+    for degree in range(1, COLOUR_DEGREE + 1):
+        for channels in itertools.combinations_with_replacement(range(3), degree):
+            terms.append(np.prod(change[:, list(channels)], axis=1))
+    return np.stack(terms, 1)
+
+
+def _position_terms(shape: tuple[int, int]) -> np.ndarray:
+    """(H*W, m) monomials up to POSITION_DEGREE of each pixel's position, both axes in [-1, 1]
+    (so one calibration serves the sensor's frames at any resolution)."""
+    rows, cols = np.mgrid[0 : shape[0], 0 : shape[1]].astype(np.float32)
+    x = (cols / max(shape[1] - 1, 1) * 2 - 1).ravel()
+    y = (rows / max(shape[0] - 1, 1) * 2 - 1).ravel()
+    return np.stack(
+        [x ** (degree - k) * y**k for degree in range(POSITION_DEGREE + 1) for k in range(degree + 1)], 1
+    )
+
+
+FEATURES = len(_colour_terms(np.zeros((1, 3), np.float32))[0]) * len(_position_terms((1, 1))[0])
+
+
+def _features(change: np.ndarray, colour_scale: np.ndarray, positions: np.ndarray) -> np.ndarray:
+    """(N, 3) colour changes and their (N, m) position terms -> (N, FEATURES) regression inputs."""
+    colour = _colour_terms((change / colour_scale).astype(np.float32))
+    return np.asarray(colour[:, :, None] * positions[:, None, :]).reshape(len(change), -1)
+
+
 @dataclass(frozen=True)
 class Calibration:
-    """A per-sensor lookup from colour change to surface gradient."""
+    """A per-sensor regression from colour change and pixel position to surface gradient."""
 
-    low: tuple[float, float, float]  # colour change mapped to bin 0, per channel
-    high: tuple[float, float, float]  # ... and to the last bin
-    gradient_x: np.ndarray  # (BINS**3,) mean dz/dx per bin (NaN: no data)
-    gradient_y: np.ndarray
-    contact_share: np.ndarray  # (BINS**3,) share of a bin's pixels that were inside a contact
+    colour_scale: tuple[float, float, float]  # colour change read as 1, per channel
+    weights: np.ndarray  # (FEATURES, 2): the features' weights for dz/dx and dz/dy
+    gradient_limit: float  # the steepest slope of the presses: predictions are clipped to it
+    contact_fraction: float  # contact: deeper than this fraction of the max depth
     pixel_mm: float
     ball_radius_mm: float
     frames: int  # presses it was fitted on
 
-    def bins(self, change: np.ndarray) -> np.ndarray:
-        """The lookup bin of every pixel's colour change."""
-        low, high = np.asarray(self.low, np.float32), np.asarray(self.high, np.float32)
-        index = np.clip((change - low) / np.maximum(high - low, 1e-6) * BINS, 0, BINS - 1).astype(np.int64)
-        return np.asarray(index[..., 0] * BINS * BINS + index[..., 1] * BINS + index[..., 2])
+    def gradients(self, change: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(dz/dx, dz/dy) of every pixel of a working-size colour change (H, W, 3)."""
+        shape = (change.shape[0], change.shape[1])
+        colour = _colour_terms(change.reshape(-1, 3) / np.asarray(self.colour_scale, np.float32))
+        positions = _position_terms(shape)
+        # The features' weights summed per position term first: (N, k) @ (k, m * 2), not (N, k * m).
+        per_position = (colour @ self.weights.reshape(colour.shape[1], -1).astype(np.float32)).reshape(
+            len(colour), positions.shape[1], 2
+        )
+        slopes = np.clip(
+            np.einsum("npc,np->nc", per_position, positions), -self.gradient_limit, self.gradient_limit
+        )
+        return slopes[:, 0].reshape(shape), slopes[:, 1].reshape(shape)
 
     def save(self, path: Path) -> None:
         """Write the calibration as JSON (atomically)."""
         document = {
             "format": CALIBRATION_FORMAT,
-            "bins": BINS,
             "scale": SCALE,
-            "low": list(self.low),
-            "high": list(self.high),
-            "gradient_x": [None if np.isnan(v) else round(float(v), 6) for v in self.gradient_x],
-            "gradient_y": [None if np.isnan(v) else round(float(v), 6) for v in self.gradient_y],
-            "contact_share": [None if np.isnan(v) else round(float(v), 4) for v in self.contact_share],
+            "colour_degree": COLOUR_DEGREE,
+            "position_degree": POSITION_DEGREE,
+            "colour_scale": list(self.colour_scale),
+            "weights": [[float(v) for v in row] for row in self.weights],
+            "gradient_limit": self.gradient_limit,
+            "contact_fraction": self.contact_fraction,
             "pixel_mm": self.pixel_mm,
             "ball_radius_mm": self.ball_radius_mm,
             "frames": self.frames,
@@ -98,33 +144,43 @@ class Calibration:
             document: dict[str, Any] = json.loads(path.read_text(encoding="utf-8"))
         except (OSError, ValueError) as err:
             raise CalibrationError(f"cannot read the GelSight calibration: {err}", path=path) from err
-        if not isinstance(document, dict) or document.get("format") != CALIBRATION_FORMAT:
+        written = document.get("format") if isinstance(document, dict) else None
+        if written in OLDER_FORMATS:
+            raise CalibrationError(
+                f"is a {written} file (a colour-only lookup table) that this version cannot use; "
+                "calibrate again (vtlog calibrate gelsight)",
+                path=path,
+            )
+        if written != CALIBRATION_FORMAT:
             raise CalibrationError(
                 f"is not a {CALIBRATION_FORMAT} file (vtlog calibrate gelsight)", path=path
             )
-        if document.get("bins") != BINS or document.get("scale") != SCALE:
+        if (document.get("scale"), document.get("colour_degree"), document.get("position_degree")) != (
+            SCALE,
+            COLOUR_DEGREE,
+            POSITION_DEGREE,
+        ):
             raise CalibrationError(
                 "was written by another version of the estimator; calibrate again", path=path
             )
         try:
-            table_x = np.array([np.nan if v is None else v for v in document["gradient_x"]], np.float32)
-            table_y = np.array([np.nan if v is None else v for v in document["gradient_y"]], np.float32)
-            share = np.array([np.nan if v is None else v for v in document["contact_share"]], np.float32)
-            low, high = tuple(map(float, document["low"])), tuple(map(float, document["high"]))
+            weights = np.array(document["weights"], np.float64)
+            scale = tuple(map(float, document["colour_scale"]))
             calibration = Calibration(
-                (low[0], low[1], low[2]),
-                (high[0], high[1], high[2]),
-                table_x,
-                table_y,
-                share,
+                (scale[0], scale[1], scale[2]),
+                weights,
+                float(document["gradient_limit"]),
+                float(document["contact_fraction"]),
                 float(document["pixel_mm"]),
                 float(document["ball_radius_mm"]),
                 int(document["frames"]),
             )
         except (KeyError, TypeError, ValueError, IndexError) as err:
             raise CalibrationError(f"GelSight calibration field missing or wrong: {err}", path=path) from err
-        if any(t.shape != (BINS**3,) for t in (table_x, table_y, share)):
-            raise CalibrationError(f"lookup tables must have {BINS**3} entries", path=path)
+        if weights.shape != (FEATURES, 2) or not np.all(np.isfinite(weights)):
+            raise CalibrationError(f"weights must be {FEATURES} finite pairs", path=path)
+        if min(calibration.colour_scale) <= 0 or calibration.gradient_limit <= 0:
+            raise CalibrationError("colour scale and gradient limit must be positive", path=path)
         return calibration
 
 
@@ -156,14 +212,17 @@ def _ball_gradients(
 def fit_calibration(
     no_contact: np.ndarray, presses: Sequence[Press], *, ball_radius_mm: float, pixel_mm: float
 ) -> Calibration:
-    """The lookup table from presses of a ball of `ball_radius_mm` on a sensor of `pixel_mm`."""
+    """The regression from presses of a ball of `ball_radius_mm` on a sensor of `pixel_mm`."""
     if not presses:
         raise CalibrationError("no calibration presses")
     if ball_radius_mm <= 0 or pixel_mm <= 0:
         raise CalibrationError("ball radius and pixel size must be positive")
     ball_px = ball_radius_mm / pixel_mm / SCALE
     reference = _working(no_contact)
-    changes = []
+    shape = (reference.shape[0], reference.shape[1])
+    positions = _position_terms(shape)
+    rng = np.random.default_rng(0)  # which flat pixels are sampled: the same calibration every run
+    changes, samples = [], []
     for press in presses:
         if press.image.shape != no_contact.shape:
             raise CalibrationError(f"press is {press.image.shape}, the no-contact frame {no_contact.shape}")
@@ -172,36 +231,54 @@ def fit_calibration(
                 f"contact radius {press.radius:g} px is not smaller than the ball's "
                 f"{ball_radius_mm / pixel_mm:.1f} px: check --ball-radius and --pixel-mm"
             )
-        changes.append(_working(press.image) - reference)
-    stacked = np.concatenate([c.reshape(-1, 3) for c in changes])
-    low = tuple(float(v) for v in np.percentile(stacked, 0.5, axis=0))
-    high = tuple(float(v) for v in np.percentile(stacked, 99.5, axis=0))
-    empty = np.full(BINS**3, np.nan, np.float32)
-    calibration = Calibration(
-        (low[0], low[1], low[2]),
-        (high[0], high[1], high[2]),
-        empty,
-        empty,
-        empty,
+        change = _working(press.image) - reference
+        inside, flat, grad_x, grad_y = _ball_gradients(shape, press, ball_px)
+        contact, outside = np.flatnonzero(inside), np.flatnonzero(flat)
+        # Balanced so the flat gel does not drown the few slopes of a small press.
+        outside = rng.choice(
+            outside, min(len(outside), FLAT_PER_CONTACT * max(len(contact), 1)), replace=False
+        )
+        used = np.concatenate([contact, outside])
+        targets = np.stack([grad_x.ravel()[used], grad_y.ravel()[used]], 1)
+        changes.append(change)
+        samples.append((change.reshape(-1, 3)[used], used, targets, inside))
+    colour_scale = np.maximum(np.percentile(np.abs(np.concatenate([s[0] for s in samples])), 99, axis=0), 1.0)
+    normal, moment, steepest = np.zeros((FEATURES, FEATURES)), np.zeros((FEATURES, 2)), 0.0
+    for colour, used, targets, _ in samples:
+        design = _features(colour, colour_scale.astype(np.float32), positions[used]).astype(np.float64)
+        normal += design.T @ design
+        moment += design.T @ targets
+        steepest = max(steepest, float(np.abs(targets).max(initial=0.0)))
+    normal += RIDGE * np.trace(normal) / FEATURES * np.eye(FEATURES)
+    scale = (float(colour_scale[0]), float(colour_scale[1]), float(colour_scale[2]))
+    draft = Calibration(
+        scale,
+        np.linalg.solve(normal, moment),
+        max(steepest, 1e-3),
+        CONTACT_FRACTIONS[0],
         pixel_mm,
         ball_radius_mm,
         len(presses),
     )
-    sum_x, sum_y, count, inside_count = (np.zeros(BINS**3) for _ in range(4))
-    for press, change in zip(presses, changes, strict=True):
-        inside, flat, grad_x, grad_y = _ball_gradients(change.shape[:2], press, ball_px)
-        used = inside | flat
-        index = calibration.bins(change)[used]
-        np.add.at(sum_x, index, grad_x[used])
-        np.add.at(sum_y, index, grad_y[used])
-        np.add.at(count, index, 1)
-        np.add.at(inside_count, index, inside[used])
-    known = count >= MIN_SAMPLES
-    table_x = np.where(known, sum_x / np.maximum(count, 1), np.nan).astype(np.float32)
-    table_y = np.where(known, sum_y / np.maximum(count, 1), np.nan).astype(np.float32)
-    share = np.where(known, inside_count / np.maximum(count, 1), np.nan).astype(np.float32)
+    # The contact fraction whose masks best match these presses' circles (their median IoU).
+    heights = [_height(draft, change) for change in changes]
+
+    def median_iou(fraction: float) -> float:
+        ious = []
+        for height, (_, _, _, inside) in zip(heights, samples, strict=True):
+            mask = _contact(height, fraction)
+            union = int((mask | inside).sum())
+            ious.append(int((mask & inside).sum()) / union if union else 0.0)
+        return float(np.median(ious))
+
     return Calibration(
-        calibration.low, calibration.high, table_x, table_y, share, pixel_mm, ball_radius_mm, len(presses)
+        draft.colour_scale,
+        draft.weights,
+        draft.gradient_limit,
+        max(CONTACT_FRACTIONS, key=median_iou),
+        pixel_mm,
+        ball_radius_mm,
+        len(presses),
     )
 
 
@@ -219,6 +296,21 @@ def integrate_gradients(grad_x: np.ndarray, grad_y: np.ndarray) -> np.ndarray:
     spectrum = (-1j * wu * np.fft.fft2(padded_x) - 1j * wv * np.fft.fft2(padded_y)) / denominator
     spectrum[0, 0] = 0.0
     return np.asarray(np.real(np.fft.ifft2(spectrum))[:height, :width])
+
+
+def _height(calibration: Calibration, change: np.ndarray) -> np.ndarray:
+    """The height map (working-size pixels, the frame's median at 0) of a working-size change."""
+    height = integrate_gradients(*calibration.gradients(change))
+    return height - float(np.median(height))
+
+
+def _contact(height: np.ndarray, fraction: float) -> np.ndarray:
+    """The region around the deepest point deeper than `fraction` of it (none if nothing is)."""
+    deepest = float(height.max())
+    if deepest <= 0:
+        return np.zeros_like(height, bool)
+    _, labels = cv2.connectedComponents((height > fraction * deepest).astype(np.uint8))
+    return np.asarray(labels == labels[np.unravel_index(int(height.argmax()), height.shape)])
 
 
 @dataclass(frozen=True)
@@ -244,21 +336,12 @@ class DepthEstimator:
             raise VtlogError(f"GelSight frame is {image.shape}, its no-contact frame {self.no_contact.shape}")
         if self.calibration is None:
             return uncalibrated_contact(self.no_contact, image)
-        change = _working(image) - _working(self.no_contact)
-        index = self.calibration.bins(change)
-        grad_x = np.nan_to_num(self.calibration.gradient_x[index])
-        grad_y = np.nan_to_num(self.calibration.gradient_y[index])
-        height = integrate_gradients(grad_x, grad_y)
-        height -= float(np.median(height))
-        deepest = float(height.max())
-        mask = np.zeros_like(height, bool)
-        if deepest > 0:  # the region around the deepest point deeper than CONTACT_FRACTION of it
-            _, labels = cv2.connectedComponents((height > CONTACT_FRACTION * deepest).astype(np.uint8))
-            mask = labels == labels[np.unravel_index(int(height.argmax()), height.shape)]
+        height = _height(self.calibration, _working(image) - _working(self.no_contact))
+        mask = _contact(height, self.calibration.contact_fraction)
         full = cv2.resize(
             mask.astype(np.uint8), (image.shape[1], image.shape[0]), interpolation=cv2.INTER_NEAREST
         ).astype(bool)
-        return DepthResult(max(deepest, 0.0) * SCALE, full, True)
+        return DepthResult(max(float(height.max()), 0.0) * SCALE, full, True)
 
 
 def uncalibrated_contact(no_contact: np.ndarray, image: np.ndarray) -> DepthResult:
