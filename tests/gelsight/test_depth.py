@@ -113,8 +113,9 @@ def test_real_gelsight_presses_held_out(
     scored on the even ones instead, GelSight reaches IoU 0.92, Spearman -0.08, the Mini 0.63,
     0.56, and fitted and scored on all presses the Spearman is 0.36 and 0.65. Presses of one
     labelled radius differ in estimated depth far more than the radius steps do (GelSight labels
-    are 59-67 px in 2 px steps, their sphere caps 4-9 px deep apart; the Mini's labelled centres sit up to
-    20 px off the colour change and its labelled radii rank its changed area at 0.72)."""
+    are 59-67 px in 2 px steps, their sphere caps 4-9 px apart in depth; the Mini's labelled
+    centres sit up to 20 px off the colour change, and its labelled radii rank its changed area
+    at only 0.62; docs/experiments.md has what else was tried)."""
     assert TAXIM is not None and TAXIM.origin is not None
     pack = Path(TAXIM.origin).parent / "calib" / sensor / "dataPack.npz"
     no_contact, presses = presses_from_datapack(pack)
