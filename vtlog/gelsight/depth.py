@@ -39,8 +39,8 @@ from vtlog.errors import VtlogError
 
 SCALE = 2
 BLUR_SIGMA = 1.0  # px at working size: the sensor's noise, not its detail
-COLOUR_DEGREE = 2  # a higher degree fits the presses closer and ranks their depths worse
-POSITION_DEGREE = 2  # smooth lighting across the gel; more terms chase the few presses
+COLOUR_DEGREE = 2  # 3 fits the presses closer but ranked held-out depths worse (docs/experiments.md)
+POSITION_DEGREE = 2  # the lights vary smoothly across the gel; 3 chased the few presses
 RIDGE = 1e-3  # relative to the mean diagonal of the normal equations
 FLAT_MARGIN = 1.15  # pixels beyond this many contact radii teach the regression "flat"
 FLAT_PER_CONTACT = 3  # flat pixels sampled per contact pixel of a press
