@@ -37,6 +37,7 @@ import yaml
 from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
+from tqdm import tqdm
 
 from converters.bag_salvage import SalvagedBag, describe_salvage, ros1_chunk_compression
 from converters.base import (
@@ -624,7 +625,13 @@ def _scan(
     scan = _Scan()
     kinds = {roles.get("phase"): "phase", roles.get("label"): "label", roles.get("decision"): "decision"}
     connections = [c for c in reader.connections if c.topic in roles.values()]
-    for connection, log_ns, raw in reader.messages(connections=connections):
+    # A lab's bag can hold minutes of GelSight frames, each decoded here: say how far the scan is
+    # (on a terminal only, so logs and piped output stay clean).
+    bar = tqdm(
+        reader.messages(connections=connections), total=sum(c.msgcount for c in connections) or None,
+        desc=f"scan {bag.name}", unit="msg", leave=False, disable=None,
+    )  # fmt: skip
+    for connection, log_ns, raw in bar:
         topic = connection.topic
         scan.log_times.setdefault(topic, []).append(log_ns)
         if topic in kinds:
