@@ -279,3 +279,16 @@ def test_a_copy_is_compressed_as_its_source_was(checkpoint: Path, episodes: Path
     }
     assert compression == {"ep0.mcap": "zstd", "ep1.mcap": "none"}
     assert Episode.open(zstd_folder / "ep0.mcap").chunk_compression == "zstd"
+
+
+def test_copies_limits_the_annotated_copies_and_not_the_decisions(
+    checkpoint: Path, episodes: Path, tmp_path: Path
+) -> None:
+    out = tmp_path / "out"
+    everything = replay_episodes([episodes], model=str(checkpoint), out_dir=tmp_path / "all", thresholds=CANDIDATES,
+                                 progress=False)  # fmt: skip
+    some = replay_episodes([episodes], model=str(checkpoint), out_dir=out, thresholds=CANDIDATES, progress=False,
+                           copies=[episodes / "ep1.mcap"])  # fmt: skip
+    assert [r.probabilities for r in some.episodes] == [r.probabilities for r in everything.episodes]
+    assert [Path(r.output).name for r in some.episodes if r.output] == ["ep1.mcap"]
+    assert sorted(p.name for p in (out / "episodes").rglob("*.mcap")) == ["ep1.mcap"]

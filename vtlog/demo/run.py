@@ -31,6 +31,9 @@ from vtlog.training.train import TrainConfig, TrainResult, train
 from vtlog.viz.foxglove_layout import write_foxglove_layout
 from vtlog.viz.threshold_histogram import load_chosen_thresholds, plot_threshold_histogram
 
+REPLAY_COPIES = 4
+"""Replayed episodes that get an annotated copy (the first ones: the viewers' and attention's)."""
+
 
 def _step(result: DemoResult, name: str, echo: Callable[[str], None]) -> Callable[[], None]:
     echo(f"[demo] {name} ...")
@@ -109,9 +112,12 @@ def _replay(
     result: DemoResult, checkpoint: Path, held_out: list[Path], others: list[Path], progress: bool
 ) -> tuple[ReplayResult, ReplaySummary]:
     replay_dir = result.out_dir / "replay"
-    replay = replay_episodes([*held_out, *others], model=str(checkpoint), out_dir=replay_dir,
+    episodes = [*held_out, *others]
+    # Annotated copies only of the episodes the viewers show: a copy holds every frame again
+    # (0.8 GB for the full demo's 93), and the report lists every decision without them.
+    replay = replay_episodes(episodes, model=str(checkpoint), out_dir=replay_dir,
                              thresholds=parse_thresholds(contract.DEFAULT_THRESHOLDS), rule="interval",
-                             progress=progress)  # fmt: skip
+                             progress=progress, copies=episodes[:REPLAY_COPIES])  # fmt: skip
     summary = write_report(replay, replay_dir)
     result.plots.append(
         plot_threshold_histogram(load_chosen_thresholds(replay_dir), replay_dir / "thresholds.png")

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import os
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Collection, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -448,8 +448,10 @@ def replay_episodes(
     overwrite: bool = False,
     progress: bool = True,
     executor: ExecutorChoice = LOCAL,
+    copies: Collection[Path] | None = None,
 ) -> ReplayResult:
     """Replay every episode found under `data`; bad episodes are reported and skipped.
+    `copies`: only these episode files get an annotated copy under `out_dir` (None: every one).
     `precision`: auto (bf16 where the device computes it natively, else fp32), fp32 or bf16. With
     `executor` ray, `jobs` Ray actors (None: one per CPU of the cluster; locally None is one
     process) each load the model once and replay their share; the results are the same as a local run's."""
@@ -463,6 +465,9 @@ def replay_episodes(
     checkpoint_path = resolve_checkpoint(model, checkpoint)
     loaded = load_grasp_model(checkpoint_path, device)  # fail fast, before any work, on a bad checkpoint
     work = replay_jobs(find_episode_files(data), out_dir)
+    if copies is not None:
+        wanted = {Path(path).resolve() for path in copies}
+        work = [job if job.path.resolve() in wanted else ReplayJob(job.path, None) for job in work]
     if out_dir is not None:
         remove_stale_outputs(out_dir)  # what a killed replay into this folder left
     start = time.perf_counter()
