@@ -196,13 +196,18 @@ def bench_decision(
 @click.option("--epochs", type=click.IntRange(min=1), default=24, show_default=True)
 @click.option("--preset", type=click.Choice(list(PRESET_NAMES)), default="tiny", show_default=True)
 @click.option("--head", type=click.Choice(list(HEADS)), default=HEADS[0], show_default=True)
+@click.option("--object-loss", type=click.FloatRange(min=0), default=None,
+              help="Weight of the auxiliary object-class loss in training [vtlog train's default].")  # fmt: skip
+@click.option("--threads", type=click.IntRange(min=1), default=None,
+              help="Torch threads in training [the idle CPUs]; 1 makes a seed's figures exactly reproducible.")  # fmt: skip
 @click.option(
     "-o", "--output", "out_dir", type=click.Path(path_type=Path), default=None,
     help="Keep every seed's data, model and learn.json here [a temporary folder, removed].",
 )  # fmt: skip
 def bench_learn(
-    seeds: str, episodes: int, unseen: int, epochs: int, preset: str, head: str, out_dir: Path | None
-) -> None:
+    seeds: str, episodes: int, unseen: int, epochs: int, preset: str, head: str, object_loss: float | None,
+    threads: int | None, out_dir: Path | None,
+) -> None:  # fmt: skip
     """The learned decision against a fixed threshold and a per-class table learned from the
     same training labels, a readout of the simulator's true parameters, and the hindsight
     ceilings: success over all grasps on a fixed simulated split, per seed."""
@@ -220,8 +225,9 @@ def bench_learn(
             f"{seeds!r}: use comma-separated integers, e.g. 0,1,2", param_hint="--seeds"
         ) from err
     settings = LearnSettings(
-        episodes=episodes, unseen_episodes=unseen, epochs=epochs, preset=preset, head=head
-    )
+        episodes=episodes, unseen_episodes=unseen, epochs=epochs, preset=preset, head=head,
+        object_loss=object_loss, threads=threads,
+    )  # fmt: skip
     with tempfile.TemporaryDirectory(prefix="vtlog-bench-learn-") as scratch:
         root = out_dir or Path(scratch)
         result = run_learning_bench(root, convert_all, seeds=seed_list, settings=settings, echo=click.echo)

@@ -26,6 +26,11 @@ from vtlog_cli.executor_options import executor_choice, executor_options
     "--head", type=click.Choice(list(HEADS)), default=None,
     help="Grasp-outcome head: interval (a per-grasp safe interval, the default) or paper (the paper's MLP).",
 )  # fmt: skip
+@click.option(
+    "--object-loss", type=click.FloatRange(min=0), default=None,
+    help="Grasp task: weight of an auxiliary object-class loss on the fused embedding "
+    "[1.0 with the interval head, 0 with the paper head].",
+)  # fmt: skip
 @click.option("--split", default=None, help="holdout:CLASS, random:K or ratio:A:B[:C] [ratio:8:1:1].")
 @click.option(
     "--init-from", type=click.Path(path_type=Path), default=None, help="Start from this checkpoint."
@@ -69,6 +74,7 @@ def train_command(
     preset: str | None,
     modality: str | None,
     head: str | None,
+    object_loss: float | None,
     split: str | None,
     init_from: Path | None,
     freeze_encoders: bool,
@@ -104,6 +110,7 @@ def train_command(
         preset=preset,
         modality=modality,
         head=head,
+        object_loss=object_loss,
         split=split,
         init_from=init_from,
         freeze_encoders=freeze_encoders,

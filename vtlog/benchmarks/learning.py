@@ -64,6 +64,8 @@ class LearnSettings:
     lr: float = 3e-3
     head: str = "interval"
     jobs: int = 2
+    object_loss: float | None = None  # None: training's default (vtlog.training.train.object_loss_weight)
+    threads: int | None = None  # torch threads in training (None: the idle CPUs); 1 reproduces exactly
 
 
 @dataclass
@@ -163,7 +165,7 @@ def _run_seed(
         TrainConfig(task="grasp", family="vivit", data_dir=episodes / "fruit", run_dir=root / "training",
                     preset=settings.preset, split="ratio:3:1", epochs=settings.epochs, lr=settings.lr, batch_size=4,
                     seed=seed, cache_dir=root / ".frame-cache", progress=progress, register=False, force=True,
-                    head=settings.head),
+                    head=settings.head, object_loss=settings.object_loss, threads=settings.threads),
         echo=lambda _line: None,
     )  # fmt: skip
     checkpoint = trained.splits[0].last

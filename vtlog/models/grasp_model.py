@@ -148,10 +148,18 @@ class GraspOutcomeModel(nn.Module):
         slide_visual: Tensor | None,
         slide_tactile: Tensor | None,
         thresholds: Tensor,
-    ) -> Tensor:
-        """Training entry point: one threshold per sample, (B,) or (B, 1) -> logits (B, 3)."""
+        with_object_logits: bool = False,
+    ) -> Tensor | tuple[Tensor, Tensor]:
+        """Training entry point: one threshold per sample, (B,) or (B, 1) -> logits (B, 3); with
+        `with_object_logits`, also the object-class logits of the fused embedding, gradients
+        flowing into the encoders (an auxiliary loss that teaches them what the object is)."""
         fused = self.embed(pinch_visual, pinch_tactile, slide_visual, slide_tactile)
-        return self.score_thresholds(fused, thresholds.reshape(fused.shape[0], 1))[:, 0]
+        logits = self.score_thresholds(fused, thresholds.reshape(fused.shape[0], 1))[:, 0]
+        if not with_object_logits:
+            return logits
+        if self.object_head is None:
+            raise ModelInputError("this model was built without object classes; pass object_classes=...")
+        return logits, self.object_head(fused)
 
     def classify_object(self, fused: Tensor) -> Tensor:
         """Object-class logits (B, classes) from the fused embedding; gradients stop at `fused`."""

@@ -68,6 +68,11 @@ from vtlog.training.registry import record_checkpoint
 from vtlog.training.resume import STATE_NAME, TrainingState, history_rows, read_resume_point
 from vtlog.training.splits import DEFAULT_SPLIT, Split, make_splits, parse_split
 
+OBJECT_LOSS = 1.0
+"""Default weight of the auxiliary object-class loss when the interval head trains: with a few
+dozen censored outcome labels the encoders learn next to nothing about the object from the
+outcome alone, and the head then cannot tell a plum from an apple (docs/experiments.md)."""
+
 PAPER_LR = 5e-5
 SMALL_LR = 1e-3
 DEFAULT_BATCH = {"grasp": 4, "slip": 6, "fruit": 16}  # the paper's batch sizes (fruit: head only)
@@ -112,6 +117,9 @@ class TrainConfig:
         1  # with executor ray: data-parallel Ray Train workers per split (1: one task per split)
     )
     gpus_per_worker: float = 0.0
+    object_loss: float | None = (
+        None  # grasp task: auxiliary object-class loss weight; None: object_loss_weight
+    )
 
 
 @dataclass(frozen=True)
@@ -218,6 +226,10 @@ def _check(config: TrainConfig) -> None:
         parse_split(config.split)
     if config.device.startswith("cuda") and not torch.cuda.is_available():
         raise TrainingError("--device cuda was asked for but torch sees no CUDA device; use --device cpu")
+    if config.object_loss is not None and (config.object_loss < 0 or config.task != "grasp"):
+        raise TrainingError(
+            f"--object-loss is a non-negative weight for the grasp task, got {config.object_loss} for {config.task}"
+        )
     if config.ray_workers < 1 or config.gpus_per_worker < 0:
         raise TrainingError(
             f"--workers must be at least 1 and --gpus-per-worker at least 0 on Ray, got "
@@ -412,7 +424,8 @@ def _folded_standardisation(model: Model, standardised: tuple[Tensor, Tensor] | 
             layer.bias.copy_(bias.to(layer.bias.device))
 
 
-Step = Callable[[dict[str, Tensor] | list[Tensor]], tuple[Tensor, Tensor]]
+Step = Callable[[dict[str, Tensor] | list[Tensor]], tuple[Tensor, ...]]
+"""A batch -> (logits, targets[, an auxiliary loss added to the training loss])."""
 
 
 def _run_epoch(
@@ -429,11 +442,11 @@ def _run_epoch(
     bar = tqdm(loader, desc=description, disable=not progress, leave=False, unit="batch")
     for batch in bar:
         with torch.set_grad_enabled(optimiser is not None):
-            logits, target = step(batch)
+            logits, target, *auxiliary = step(batch)
             loss = nn.functional.cross_entropy(logits, target)
         if optimiser is not None:
             optimiser.zero_grad(set_to_none=True)
-            loss.backward()
+            (loss + sum(auxiliary)).backward()  # the metrics report the task's own loss
             optimiser.step()
         n = int(target.shape[0])
         loss_sum += float(loss.detach()) * n
@@ -564,11 +577,32 @@ def _model_learner(
     val_loader = DataLoader(datasets["val"], batch_size=batch_size, **options)
     task, label_key = config.task, datasets["train"].label_key
 
-    def step(batch: Any) -> tuple[Tensor, Tensor]:
-        return model_logits(model, task, batch, device, forward=forward), batch[label_key].to(device)
+    object_weight = object_loss_weight(config, model)
+
+    def step(batch: Any) -> tuple[Tensor, ...]:
+        target = batch[label_key].to(device)
+        if object_weight > 0 and torch.is_grad_enabled():
+            inputs = batch_inputs(model, batch, device)
+            logits, object_logits = forward(*inputs, batch["threshold"].to(device), with_object_logits=True)
+            objects = nn.functional.cross_entropy(
+                object_logits, batch["object_class"].to(device), ignore_index=-1
+            )
+            return logits, target, object_weight * objects
+        return model_logits(model, task, batch, device, forward=forward), target
 
     trainable = [p for p in model.parameters() if p.requires_grad]
     return _Learner(train_loader, val_loader, step, torch.optim.Adam(trainable, lr=lr), sampler=sampler)
+
+
+def object_loss_weight(config: TrainConfig, model: Model) -> float:
+    """The weight of the auxiliary object-class loss: as given, else OBJECT_LOSS for the interval
+    head and 0 for the paper's head (the paper trains without it); 0 for other tasks and for a
+    model without object classes."""
+    if config.task != "grasp" or getattr(model, "object_head", None) is None:
+        return 0.0
+    if config.object_loss is not None:
+        return config.object_loss
+    return OBJECT_LOSS if isinstance(getattr(model, "head", None), IntervalOutcomeHead) else 0.0
 
 
 def _training_info(
@@ -762,6 +796,8 @@ def train_split(
     plain = _training_info(config, split, split_index, datasets, object_classes, origin, lr, batch_size, None)
     if parallel is not None:
         plain["data_parallel_workers"] = parallel.world_size  # batch_size is per worker
+    if config.task == "grasp":
+        plain["object_loss"] = object_loss_weight(config, model)
     resumed = read_resume_point(result.last, plain) if config.resume else None
     if resumed is not None:
         pixel_means = resumed[1].get("pixel_mean")
