@@ -7,6 +7,8 @@ import ctypes.util
 import os
 import signal
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from functools import cache
 from pathlib import Path
 
@@ -98,6 +100,21 @@ def idle_cpus_now(sample_s: float = 0.25, stat: Path = Path("/proc/stat")) -> fl
         return None
     idle_share = (after[1] - before[1]) / (after[0] - before[0])
     return idle_share * (os.cpu_count() or 1)
+
+
+@contextmanager
+def torch_threads(threads: int | None = None) -> Iterator[None]:
+    """torch's intra-op threads set to `threads` (None: `default_threads()`, the idle CPUs) for
+    the block, and the previous count restored after. On a shared machine OpenMP threads beyond
+    the idle CPUs spin at barriers while a peer is descheduled, so fewer threads finish sooner."""
+    import torch  # not at module level: conversion workers use this module without any model
+
+    previous = torch.get_num_threads()
+    torch.set_num_threads(threads or default_threads())
+    try:
+        yield
+    finally:
+        torch.set_num_threads(previous)
 
 
 def decision_threads(idle: float | None = None) -> int:

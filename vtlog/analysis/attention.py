@@ -49,7 +49,7 @@ from vtlog.models import BlockAttention, GraspOutcomeModel, InputGeometry
 from vtlog.models.checkpoint import CheckpointConfig, load_grasp_model
 from vtlog.models.errors import CheckpointError
 from vtlog.models.precision import PrecisionChoice, autocast_for, choose_precision
-from vtlog.runtime import default_threads
+from vtlog.runtime import torch_threads
 
 ROLLOUT_FAMILIES = ("timesformer", "vivit")
 OVERLAY_ALPHA = 0.45  # share of the heat colour in an overlay pixel
@@ -366,14 +366,8 @@ class AttentionWorker:
         path, relative = found_file.path, found_file.relative
         episode = Episode.open(path)
         inputs = inputs_for_model(episode, self.model.spec)
-        # No more threads than idle CPUs (as training and noise): OpenMP threads spin on busy CPUs.
-        previous_threads = torch.get_num_threads()
-        torch.set_num_threads(self.threads or default_threads())
-        try:
-            with autocast_for(self.precision):
-                rollouts = episode_rollout(self.model, episode, inputs)
-        finally:
-            torch.set_num_threads(previous_threads)
+        with torch_threads(self.threads), autocast_for(self.precision):
+            rollouts = episode_rollout(self.model, episode, inputs)
         frames = inputs.frames
         item = EpisodeAttention(str(path), episode.episode_id, rollouts)
         target = write_overlay_episode(path, self.out_dir / "episodes" / relative, frames, rollouts,

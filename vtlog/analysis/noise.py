@@ -34,7 +34,7 @@ from vtlog.inputs.model_inputs import GraspInputs, inputs_for_model, model_modal
 from vtlog.models import GraspOutcomeModel
 from vtlog.models.checkpoint import load_grasp_model
 from vtlog.models.precision import PrecisionChoice, autocast_for, choose_precision
-from vtlog.runtime import default_threads
+from vtlog.runtime import torch_threads
 
 NOISE_MODALITIES = ("visual", "tactile")
 DEFAULT_SIGMAS = (20.0, 50.0, 100.0)
@@ -306,18 +306,11 @@ class NoiseWorker:
         """The cells of the episode at `job` = (path, its position in the run)."""
         path, index = job
         request = self.request
-        # No more threads than idle CPUs (as training): OpenMP threads spin at barriers while a peer is
-        # descheduled, so on a shared machine two threads can take several times as long as one.
-        previous_threads = torch.get_num_threads()
-        torch.set_num_threads(self.threads or default_threads())
-        try:
-            with autocast_for(self.precision):
-                return episode_noise_cells(
-                    self.model, path, index, modalities=request.modalities, sigmas=request.sigmas,
-                    thresholds=request.thresholds, repeats=request.repeats, seed=request.seed,
-                )  # fmt: skip
-        finally:
-            torch.set_num_threads(previous_threads)
+        with torch_threads(self.threads), autocast_for(self.precision):
+            return episode_noise_cells(
+                self.model, path, index, modalities=request.modalities, sigmas=request.sigmas,
+                thresholds=request.thresholds, repeats=request.repeats, seed=request.seed,
+            )  # fmt: skip
 
 
 def _measure(

@@ -23,7 +23,7 @@ from vtlog.models.checkpoint import read_checkpoint_config
 from vtlog.replay.engine import ReplayResult, replay_episodes
 from vtlog.replay.report import ReplaySummary, group_policy_scores, load_truth, write_report
 from vtlog.replay.rules import parse_thresholds
-from vtlog.runtime import default_threads
+from vtlog.runtime import torch_threads
 from vtlog.sim import SynthReport, synthesize
 from vtlog.sim.truth import prune_to_truth
 from vtlog.training.evaluate import evaluate_checkpoint
@@ -50,14 +50,8 @@ def _step(result: DemoResult, name: str, echo: Callable[[str], None]) -> Callabl
 def _idle_threads() -> Iterator[None]:
     """torch's intra-op threads capped at the idle CPUs for the block (as `train` does), restored
     after: on a shared machine, OpenMP threads beyond them spin at barriers."""
-    import torch
-
-    previous = torch.get_num_threads()
-    torch.set_num_threads(default_threads())
-    try:
+    with torch_threads():
         yield
-    finally:
-        torch.set_num_threads(previous)
 
 
 @dataclass

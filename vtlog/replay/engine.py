@@ -56,7 +56,7 @@ from vtlog.replay.rules import (
     safe_mask,
     trigger_frame,
 )
-from vtlog.runtime import decision_threads, die_with_parent, tune_allocator
+from vtlog.runtime import decision_threads, die_with_parent, torch_threads, tune_allocator
 
 ROUNDING_CALIBRATION_EPISODES = 4
 """Episodes (the run's first that load) whose inputs calibrate the bf16 weight rounding
@@ -526,16 +526,11 @@ def _run_all(
             replayer = Replayer(
                 checkpoint, settings, device=device, calibration=calibration_inputs_only, loaded=loaded
             )
-            # No more threads than idle CPUs: OpenMP threads spin at barriers while a peer is
-            # descheduled, so on a busy robot computer fewer threads decide sooner.
-            previous = torch.get_num_threads()
-            torch.set_num_threads(decision_threads())
-            try:
+            # No more threads than idle CPUs: on a busy robot computer fewer threads decide sooner.
+            with torch_threads(decision_threads()):
                 for job in work:
                     yield replayer.replay_or_failure(job)
                     bar.update()
-            finally:
-                torch.set_num_threads(previous)
             return
         threads = max(1, (os.cpu_count() or 1) // jobs)
         with ProcessPoolExecutor(

@@ -50,7 +50,7 @@ from vtlog.models.presets import FAMILIES, HEADS, MODALITIES, PRESET_NAMES, defa
 from vtlog.models.slip_model import SlipDetectionModel
 from vtlog.policies.baselines import Baselines, LabelledGrasp, learn_baselines
 from vtlog.replay.rules import parse_thresholds
-from vtlog.runtime import default_threads, tune_allocator
+from vtlog.runtime import torch_threads, tune_allocator
 from vtlog.training.cache import FrameCache, default_cache_dir
 from vtlog.training.datasets import (
     EpisodeRecord,
@@ -835,12 +835,8 @@ def train(config: TrainConfig, echo: Callable[[str], None] = print) -> TrainResu
     """
     _check(config)
     tune_allocator()
-    previous_threads = torch.get_num_threads()
-    torch.set_num_threads(config.threads or default_threads())
-    try:
+    with torch_threads(config.threads):
         return _train(config, echo)
-    finally:
-        torch.set_num_threads(previous_threads)
 
 
 def _train(config: TrainConfig, echo: Callable[[str], None]) -> TrainResult:
