@@ -102,6 +102,18 @@ def idle_cpus_now(sample_s: float = 0.25, stat: Path = Path("/proc/stat")) -> fl
     return idle_share * (os.cpu_count() or 1)
 
 
+def contiguous_ranges(count: int, parts: int) -> list[tuple[int, int]]:
+    """`parts` contiguous [start, stop) ranges that split `count` items as evenly as possible
+    (the first `count % parts` one longer; empty ranges where `parts` exceeds `count`)."""
+    ranges = []
+    start = 0
+    for part in range(parts):
+        size = count // parts + (1 if part < count % parts else 0)
+        ranges.append((start, start + size))
+        start += size
+    return ranges
+
+
 @contextmanager
 def torch_threads(threads: int | None = None) -> Iterator[None]:
     """torch's intra-op threads set to `threads` (None: `default_threads()`, the idle CPUs) for

@@ -15,6 +15,7 @@ from contextlib import contextmanager
 from typing import Any, TypeVar
 
 from vtlog.errors import MissingExtraError, VtlogError
+from vtlog.runtime import contiguous_ranges
 
 R = TypeVar("R")
 
@@ -148,13 +149,7 @@ def _run_batch(function: Callable[[Any], R], items: Sequence[Any]) -> list[R]:
 
 def contiguous_batches(count: int, batches: int) -> list[tuple[int, int]]:
     """[start, stop) ranges that cut `count` items into `batches` contiguous runs, as even as can be."""
-    batches = max(1, min(batches, count))
-    bounds, start = [], 0
-    for index in range(batches):
-        size = count // batches + (1 if index < count % batches else 0)
-        bounds.append((start, start + size))
-        start += size
-    return bounds
+    return contiguous_ranges(count, max(1, min(batches, count)))
 
 
 def ray_map_batches(

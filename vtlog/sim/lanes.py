@@ -23,7 +23,7 @@ from collections.abc import Callable, Sequence
 from multiprocessing.process import BaseProcess
 from typing import Any, TypeVar
 
-from vtlog.runtime import die_with_parent
+from vtlog.runtime import contiguous_ranges, die_with_parent
 from vtlog.sim.errors import SimulatorError
 
 Item = TypeVar("Item")
@@ -34,13 +34,7 @@ _POLL_S = 0.2
 
 def lane_bounds(count: int, lanes: int) -> list[tuple[int, int]]:
     """Contiguous [start, stop) ranges that split ``count`` jobs as evenly as possible."""
-    bounds = []
-    start = 0
-    for lane in range(lanes):
-        size = count // lanes + (1 if lane < count % lanes else 0)
-        bounds.append((start, start + size))
-        start += size
-    return bounds
+    return contiguous_ranges(count, lanes)
 
 
 def map_in_lanes(
