@@ -41,6 +41,25 @@ def test_matmul_peak_is_a_rate() -> None:
     assert matmul_peak_gflops("bf16", size=128, seconds=0.05) > 0.01
 
 
+def test_bf16_peak_is_measured_on_the_kernel_linear_layers_get() -> None:
+    # Without bf16 arithmetic, a bf16 x @ W with both operands row-major runs ~20x slower than
+    # x @ W^T (a linear layer's layout); a peak taken from the former would be no limit at all.
+    import torch.nn.functional as F  # noqa: N812
+
+    size = 256
+    x = torch.randn(size, size).bfloat16()
+    weight = torch.randn(size, size).bfloat16()
+    with torch.inference_mode():
+        F.linear(x, weight)
+        best = float("inf")
+        for _ in range(5):
+            start = time.perf_counter()
+            F.linear(x, weight)
+            best = min(best, time.perf_counter() - start)
+    linear_gflops = 2.0 * size**3 / best / 1e9
+    assert matmul_peak_gflops("bf16", size=size, seconds=0.05) > 0.3 * linear_gflops
+
+
 def test_decision_threads_follow_the_idle_cpus() -> None:
     assert decision_threads(idle=0.0) == 1
     assert decision_threads(idle=0.4) == 1
@@ -93,7 +112,9 @@ def test_tiny_bench_reports_the_limit_the_precision_and_the_load() -> None:
     assert result.loaded.processes == 1 and result.loaded.vtlog_fp32_s > 0
     lines = list(format_report(result, "vtlog bench decision --preset tiny --load 1"))
     assert any(line.startswith("machine: ") for line in lines)
-    assert any(line.startswith("limit: a 256x256 matmul on ") for line in lines)
+    assert any(
+        line.startswith("limit: a 256x256 matmul (x @ W^T, as in a linear layer) on ") for line in lines
+    )
     assert any(line.startswith("--precision auto -> ") for line in lines)
     assert any("x limit" in line for line in lines)
     assert any(line.startswith("under load: 1 busy competing") for line in lines)

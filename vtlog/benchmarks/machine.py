@@ -46,10 +46,13 @@ def matmul_peak_gflops(
     precision: str, size: int = PEAK_MATMUL_SIZE, device: str = "cpu", seconds: float = PEAK_SECONDS
 ) -> float:
     """GFLOP/s of a size x size matmul in `precision` (fp32, bf16) with the current threads:
-    the best repeat within about `seconds` after a warm-up."""
+    the best repeat within about `seconds` after a warm-up. The product is x @ W^T, the layout
+    of a linear layer: on CPUs without bf16 arithmetic a bf16 x @ W with both operands
+    row-major falls to a kernel 20x slower than the one the model's linear layers get (1 against
+    20 GFLOP/s on a 2-core AVX2 EPYC), which would give a limit no decision is bound by."""
     g = torch.Generator().manual_seed(0)
     a = torch.randn(size, size, generator=g).to(device=device, dtype=_DTYPES[precision])
-    b = torch.randn(size, size, generator=g).to(device=device, dtype=_DTYPES[precision])
+    b = torch.randn(size, size, generator=g).to(device=device, dtype=_DTYPES[precision]).t()
     out = torch.empty(size, size, device=device, dtype=a.dtype)
     best = float("inf")
     with torch.inference_mode():
@@ -119,8 +122,8 @@ class MachineLimit:
         peaks = ", ".join(f"{p} {g:.1f} GFLOP/s" for p, g in self.peak_gflops.items())
         limits = ", ".join(f"{p} {self.limit_s(p):.3f} s" for p in self.peak_gflops)
         yield (
-            f"limit: a {self.peak_size}x{self.peak_size} matmul on {self.threads} thread(s) runs at {peaks}; "
-            f"one decision is {self.decision_gflop:.1f} GFLOP (counted from the model's shapes), so it needs "
+            f"limit: a {self.peak_size}x{self.peak_size} matmul (x @ W^T, as in a linear layer) on "
+            f"{self.threads} thread(s) runs at {peaks}; one decision is {self.decision_gflop:.1f} GFLOP (counted from the model's shapes), so it needs "
             f"at least {limits} here"
         )
 

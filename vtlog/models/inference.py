@@ -99,8 +99,13 @@ class _FastViViTBlock:
         self.mlp_norm = (fp32(block.mlp_norm.weight), fp32(block.mlp_norm.bias), block.mlp_norm.eps)
         self.fc1 = (fc1_w, cast(block.mlp.fc1.bias))
         self.fc2 = (fc2_w, cast(block.mlp.fc2.bias))
-        # For 8-frame temporal attention the explicit product beats the fused kernel in bf16 (not fp32).
+        # For 8-frame temporal attention the explicit product beats the fused kernel in bf16.
         self.temporal_explicit = dtype == torch.bfloat16
+        # On CPU in fp32 both attentions are faster written out (packed q, k, v; torch.softmax):
+        # the flash kernel's per-(batch, head) set-up dominates at 8 and 100 tokens. Measured on
+        # a 2-core AVX2 EPYC, paper-size ViViT: temporal 4.3 -> 1.0 ms, spatial 3.9 -> 3.0 ms a
+        # block (docs/performance.md).
+        self.explicit_fp32 = dtype == torch.float32
         # In bf16, oneDNN's linear with a GELU post-op (exact erf GELU on the fp32 accumulator)
         # saves the separate GELU pass over the MLP's widest activations.
         self.fused_gelu = dtype == torch.bfloat16 and _onednn_linear_gelu_works()
@@ -119,19 +124,10 @@ class _FastViViTBlock:
         # Spatial: batch (T*B), tokens N; temporal: batch (B*N), tokens T. Both are plain views.
         s = qkv[:, :, :, 0].reshape(t * b, n, 3, h, e).permute(2, 0, 3, 1, 4)
         tq = qkv[:, :, :, 1].reshape(t, b * n, 3, h, e).permute(2, 1, 3, 0, 4)
-        spatial = F.scaled_dot_product_attention(s[0], s[1], s[2])
-        if self.temporal_explicit:
-            # The 8x8 softmax written out, in fp32: torch.softmax over rows of 8 costs more than
-            # the matmuls around it, and fp32 rounds less. q, k, v are gathered into one
-            # contiguous block first, or each matmul copies its strided operand on its own.
-            packed = torch.empty(tq.shape, dtype=tq.dtype, device=tq.device)
-            packed.copy_(tq)
-            scores = (packed[0] @ packed[1].transpose(-2, -1)).float().mul_(e**-0.5)
-            weights = scores.sub_(scores.amax(dim=-1, keepdim=True)).exp_()
-            weights = weights.div_(weights.sum(dim=-1, keepdim=True)).to(self.dtype)
-            temporal = weights @ packed[2]
+        if self.explicit_fp32 and x.device.type == "cpu":
+            spatial, temporal = _explicit_attention(s, e**-0.5), _explicit_attention(tq, e**-0.5)
         else:
-            temporal = F.scaled_dot_product_attention(tq[0], tq[1], tq[2])
+            spatial, temporal = self._fused_attention(s, tq, e)
         # (T*B, h, N, e) -> (T*B*N, D) and (B*N, h, T, e) -> (T*B*N, D); copies only where the layout needs one.
         spatial_tokens = spatial.transpose(1, 2).reshape(t * b * n, d)
         temporal_tokens = temporal.permute(2, 0, 1, 3).reshape(t * b * n, d)
@@ -150,6 +146,34 @@ class _FastViViTBlock:
             moments.fc1.add(normed)
             moments.fc2.add(hidden)
         return x.add_(F.linear(hidden, *self.fc2))
+
+    def _fused_attention(self, s: Tensor, tq: Tensor, e: int) -> tuple[Tensor, Tensor]:
+        """Spatial attention by the fused kernel; temporal by it too, or (bf16) written out."""
+        spatial = F.scaled_dot_product_attention(s[0], s[1], s[2])
+        if not self.temporal_explicit:
+            return spatial, F.scaled_dot_product_attention(tq[0], tq[1], tq[2])
+        # The 8x8 softmax written out, in fp32: torch.softmax over rows of 8 costs more than
+        # the matmuls around it, and fp32 rounds less.
+        packed = _packed(tq)
+        scores = (packed[0] @ packed[1].transpose(-2, -1)).float().mul_(e**-0.5)
+        weights = scores.sub_(scores.amax(dim=-1, keepdim=True)).exp_()
+        weights = weights.div_(weights.sum(dim=-1, keepdim=True)).to(self.dtype)
+        return spatial, weights @ packed[2]
+
+
+def _packed(qkv: Tensor) -> Tensor:
+    """Strided q, k, v (3, ...) gathered into one contiguous block: else each matmul copies its
+    strided operand on its own."""
+    packed = torch.empty(qkv.shape, dtype=qkv.dtype, device=qkv.device)
+    packed.copy_(qkv)
+    return packed
+
+
+def _explicit_attention(qkv: Tensor, scale: float) -> Tensor:
+    """softmax(q k^T * scale) v from strided q, k, v (3, batch, heads, tokens, e)."""
+    packed = _packed(qkv)
+    scores = (packed[0] @ packed[1].transpose(-2, -1)).mul_(scale)
+    return torch.softmax(scores, dim=-1) @ packed[2]
 
 
 def _onednn_linear_gelu(x: Tensor, weight: Tensor, bias: Tensor) -> Tensor:
