@@ -221,7 +221,8 @@ def overlay(frame: np.ndarray, spatial_map: np.ndarray) -> np.ndarray:
     heat = np.clip(0.5 + np.log2(np.maximum(relative, 1e-6)) / 4.0, 0.0, 1.0)
     colour = colormaps["jet"](heat)[..., :3] * 255.0
     blended = (1 - OVERLAY_ALPHA) * frame.astype(np.float32) + OVERLAY_ALPHA * colour
-    return np.clip(np.rint(blended), 0, 255).astype(np.uint8)
+    overlay: np.ndarray = np.clip(np.rint(blended), 0, 255).astype(np.uint8)
+    return overlay
 
 
 def _png(image: np.ndarray) -> bytes:

@@ -301,7 +301,8 @@ def integrate_gradients(grad_x: np.ndarray, grad_y: np.ndarray) -> np.ndarray:
 def _height(calibration: Calibration, change: np.ndarray) -> np.ndarray:
     """The height map (working-size pixels, the frame's median at 0) of a working-size change."""
     height = integrate_gradients(*calibration.gradients(change))
-    return height - float(np.median(height))
+    centred: np.ndarray = height - float(np.median(height))
+    return centred
 
 
 def _contact(height: np.ndarray, fraction: float) -> np.ndarray:

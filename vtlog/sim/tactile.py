@@ -329,7 +329,8 @@ def _make_markers(width: int, height: int, rng: np.random.Generator) -> FloatIma
     rot = np.array([[math.cos(angle), -math.sin(angle)], [math.sin(angle), math.cos(angle)]], np.float32)
     pts = (pts - centre) @ rot.T + centre
     pts += rng.normal(0.0, 0.25 * (width / 200.0), pts.shape).astype(np.float32)
-    return pts.astype(np.float32)
+    jittered: FloatImage = pts.astype(np.float32)
+    return jittered
 
 
 NOISE_SIGMA = 2.2

@@ -14,7 +14,8 @@ FloatImage = npt.NDArray[np.float32]
 def _normalise(field: FloatImage) -> FloatImage:
     field = field - field.mean()
     std = float(field.std())
-    return (field / std if std > 1e-6 else field).astype(np.float32)
+    normalised: FloatImage = (field / std if std > 1e-6 else field).astype(np.float32)
+    return normalised
 
 
 def _blurred_noise(rng: np.random.Generator, shape: tuple[int, int], sigma: float) -> FloatImage:
