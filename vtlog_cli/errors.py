@@ -27,15 +27,20 @@ class CommandFailed(click.ClickException):
 @contextlib.contextmanager
 def echo_warnings(*categories: type[Warning]) -> Iterator[None]:
     """Warnings of `categories` raised in the block become `warning: ...` lines on stderr, said
-    when the block ends (before the command's summary)."""
-    with warnings.catch_warnings(record=True) as caught:
-        for category in categories:
-            warnings.simplefilter("always", category)
-        try:
+    when the block ends (before the command's summary); other warnings are shown as Python
+    shows them."""
+    recorded: list[warnings.WarningMessage] = []
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            recorded = caught
+            for category in categories:
+                warnings.simplefilter("always", category)
             yield
-        finally:
-            for item in caught:
-                if issubclass(item.category, categories):
-                    click.echo(f"warning: {item.message}", err=True)
-                else:  # not ours to reformat: shown as Python would
-                    warnings.showwarning(item.message, item.category, item.filename, item.lineno)
+    finally:
+        # Outside the recording block: inside it, showwarning appends to the very list being
+        # read, so one foreign warning grew it without end (a paper-size bench ran out of memory).
+        for item in recorded:
+            if issubclass(item.category, categories):
+                click.echo(f"warning: {item.message}", err=True)
+            else:  # not ours to reformat: shown as Python would
+                warnings.showwarning(item.message, item.category, item.filename, item.lineno)
