@@ -154,9 +154,14 @@ def bench_load(
     "--threads", type=click.IntRange(min=1), default=None,
     help="torch threads (default: the CPUs idle now, at most torch's default).",
 )  # fmt: skip
+@click.option(
+    "--int8", "int8_episodes", type=click.IntRange(min=0), default=0, metavar="N",
+    help="Also time dynamically quantised int8 encoders beside fp32 and count their decisions equal to "
+    "fp32's on N episodes of their own (CPU; 100 shows whether 99% agree). Default 0: not measured.",
+)  # fmt: skip
 def bench_decision(
     preset: str, family: str, episodes: int, repeats: int, agreement_episodes: int, dataset_episodes: int,
-    device: str, seed: int, precision: str, load: int, threads: int | None,
+    device: str, seed: int, precision: str, load: int, threads: int | None, int8_episodes: int,
 ) -> None:  # fmt: skip
     """Time a 13-candidate threshold decision: the reference way vs vtlog's way (fp32 and bf16),
     against this machine's measured limit; with --load, again under competing load."""
@@ -170,7 +175,7 @@ def bench_decision(
             family,  # type: ignore[arg-type]
             preset, episodes=episodes, repeats=repeats, agreement_episodes=agreement_episodes, device=device,
             seed=seed, progress=lambda msg: click.echo(msg, err=True), dataset_episodes=dataset_episodes,
-            convert=convert_all, precision=precision, load=load, threads=threads,
+            convert=convert_all, precision=precision, load=load, threads=threads, int8_episodes=int8_episodes,
         )  # fmt: skip
     command = "vtlog " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     for line in format_report(result, command):

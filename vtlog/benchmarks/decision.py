@@ -39,6 +39,7 @@ from torch import Tensor
 
 from vtlog.benchmarks.competitor import competing_load
 from vtlog.benchmarks.machine import PEAK_MATMUL_SIZE, MachineLimit, load_average, measure_machine
+from vtlog.benchmarks.quantised import Int8Trial, int8_lines, measure_int8
 from vtlog.episode import contract
 from vtlog.episode.conversion import ConvertSources
 from vtlog.models import GraspOutcomeModel, build_grasp_model
@@ -64,6 +65,11 @@ def decide(logits: Tensor, thresholds: Sequence[float]) -> float | None:
     """The library's paper rule on one episode's logits (K, 3): the threshold, or None."""
     probabilities = torch.softmax(logits.float(), dim=-1).cpu().numpy()
     return paper_rule(np.asarray(thresholds, dtype=np.float64), probabilities).threshold
+
+
+INT8_SEED_OFFSET = 1000
+"""The int8 trial's episode i has seed + 1000 + i: none of the timed, agreement or calibration
+episodes (seeds seed, seed + 1, seed + 2)."""
 
 
 def make_episodes(model: GraspOutcomeModel, count: int, seed: int, device: str) -> list[Episode]:
@@ -249,6 +255,8 @@ class DecisionBenchResult:
     """The machine's measured limit for one decision."""
     loaded: LoadedTimings | None = None
     """The same timings again with `--load N` busy competing processes."""
+    int8: Int8Trial | None = None
+    """Dynamic int8 encoders measured beside fp32 (`--int8`)."""
 
     @property
     def speedup_fp32(self) -> float:
@@ -374,20 +382,23 @@ def run_decision_bench(
     load: int = 0,
     threads: int | None = None,
     peak_size: int = PEAK_MATMUL_SIZE,
+    int8_episodes: int = 0,
 ) -> DecisionBenchResult:
     """Time and compare the ways on the same random model and inputs (see module doc). With
     `convert` (the conversion pipeline) and `dataset_episodes`, a simulated dataset is also
     replayed whole. `precision`: what `--precision` resolves to here is reported (both
     precisions are timed). `threads`: torch threads (default: the CPUs idle now, as
     `vtlog.runtime.decision_threads`). `load`: busy competing processes to time the ways again
-    under. The machine's limit is measured with a `peak_size` square matmul."""
+    under. The machine's limit is measured with a `peak_size` square matmul. `int8_episodes`: also
+    time dynamically quantised int8 encoders and compare their decisions with fp32's on that many
+    episodes of their own (`vtlog.benchmarks.quantised`)."""
     choice = choose_precision(precision, device)
     initial_threads = torch.get_num_threads()
     torch.set_num_threads(threads or decision_threads())
     try:
         return _run(
             family, preset, episodes, repeats, agreement_episodes, device, seed, progress,
-            dataset_episodes, convert, choice, load, initial_threads, threads is not None, peak_size,
+            dataset_episodes, convert, choice, load, initial_threads, threads is not None, peak_size, int8_episodes,
         )  # fmt: skip
     finally:
         torch.set_num_threads(initial_threads)
@@ -426,6 +437,7 @@ def _run(
     family: Family, preset: str, episodes: int, repeats: int, agreement_episodes: int, device: str, seed: int,
     progress: Callable[[str], None] | None, dataset_episodes: int, convert: ConvertSources | None,
     choice: PrecisionChoice, load: int, initial_threads: int, threads_given: bool, peak_size: int,
+    int8_episodes: int = 0,
 ) -> DecisionBenchResult:  # fmt: skip
     threads_reason = "as asked" if threads_given else "from the CPUs idle now, vtlog.runtime.decision_threads"
     say = progress or (lambda _msg: None)
@@ -461,6 +473,22 @@ def _run(
     decisions32 = [decide(x, CANDIDATE_THRESHOLDS) for x in logits32]
     decisions16 = [decide(x, CANDIDATE_THRESHOLDS) for x in logits16]
     nearest_decisions16 = [decide(x, CANDIDATE_THRESHOLDS) for x in nearest_logits16]
+    int8_trial = None
+    if int8_episodes > 0 and device == "cpu":
+        say(
+            f"int8: dynamic quantisation of the encoders' linear layers, timed beside fp32; "
+            f"{int8_episodes} decisions of their own compared"
+        )
+        int8_trial = measure_int8(
+            model,
+            lambda x: ways.fast32.score_thresholds(ways.fast32.embed(*x), thresholds)[0],
+            [_inputs(model, e) for e in timed],
+            # One episode at a time: a hundred paper-size episodes would hold 2 GB of pixels.
+            (_inputs(model, make_episodes(model, 1, seed + INT8_SEED_OFFSET + i, device)[0]) for i in range(int8_episodes)),
+            thresholds,
+            lambda logits: decide(logits, CANDIDATE_THRESHOLDS),
+            progress=say,
+        )  # fmt: skip
     dataset = None
     if convert is not None and dataset_episodes > 0 and device == "cpu" and family != "cnn_lstm":
         say(f"whole-dataset replay: {dataset_episodes} simulated episodes, fp32 and bf16")
@@ -498,6 +526,7 @@ def _run(
         precision=choice,
         machine=machine,
         loaded=loaded,
+        int8=int8_trial,
     )
 
 
@@ -580,6 +609,8 @@ def format_report(result: DecisionBenchResult, command: str) -> Iterator[str]:
         f"per model). With nearest rounding instead: {r.agree_bf16_nearest}/{r.agreement_episodes}, "
         f"largest difference {r.max_diff_bf16_nearest:.2e}"
     )
+    if r.int8 is not None:
+        yield from int8_lines(r.int8)
     if r.dataset is not None:
         d = r.dataset
         # The bf16 run starts with its weight calibration, which costs about what the bench's took.
