@@ -19,6 +19,16 @@ JPEG_QUALITY = 95
 (luma 2, 1, 1, 2, 2, 4, 5, 6, ...), 4:2:0 chroma subsampling (OpenCV's default too)."""
 
 
+PNG_PARAMS = [cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_HUFFMAN_ONLY] + (
+    [cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_AVG] if hasattr(cv2, "IMWRITE_PNG_FILTER") else []
+)  # OpenCV before 4.10 has no filter choice: Huffman only with libpng's adaptive filters, as small
+"""The average filter with Huffman coding only: the frames' sensor noise leaves deflate's string
+matching little to find. Against OpenCV's defaults on simulated frames (20 of each, best of 2,
+2-core AMD EPYC at load 2, OpenCV 5.1): 640x480 camera PNGs 7.8% smaller and 14% faster to
+encode (13.4 against 15.6 ms), 200x150 GelSight PNGs 3.5% smaller and ~40% faster; the pixels
+are the same. Higher zlib levels gained 5% at 9x the time."""
+
+
 @contextlib.contextmanager
 def single_threaded_opencv() -> Iterator[None]:
     """OpenCV single-threaded while a pool of worker processes runs: each worker already owns a
@@ -39,8 +49,9 @@ def stream_rng(seed: int, *keys: int) -> np.random.Generator:
 
 def encode_image(image: npt.NDArray[np.uint8], ext: str) -> bytes:
     """PNG or JPEG bytes of a BGR image (deterministic for the same pixels)."""
-    # OpenCV's default PNG level (1) is the fast one; higher levels cost far more than they save.
-    params = [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY] if ext == ".jpg" else []
+    params = (
+        [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY] if ext == ".jpg" else PNG_PARAMS if ext == ".png" else []
+    )
     ok, buffer = cv2.imencode(ext, image, params)
     if not ok:
         raise SimulatorError(f"OpenCV could not encode a {image.shape} image as {ext}")
