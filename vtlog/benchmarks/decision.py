@@ -48,7 +48,7 @@ from vtlog.models.inference import InferenceModel
 from vtlog.models.precision import Bf16EmulatedWarning, PrecisionChoice, choose_precision
 from vtlog.models.presets import GRASP_CLASS_NAMES, Family
 from vtlog.replay.engine import ROUNDING_CALIBRATION_EPISODES
-from vtlog.replay.rules import paper_rule, parse_thresholds
+from vtlog.replay.rules import paper_rule, parse_thresholds, same_decision
 from vtlog.runtime import decision_threads, idle_cpus_now, tune_allocator
 
 CANDIDATE_THRESHOLDS: tuple[float, ...] = tuple(
@@ -279,10 +279,6 @@ def _timed(fn: Callable[[], Tensor], device: str) -> tuple[float, Tensor]:
     return time.perf_counter() - start, out
 
 
-def _same(a: float | None, b: float | None) -> bool:
-    return (a is None and b is None) or (a is not None and b is not None and abs(a - b) < 1e-9)
-
-
 @dataclass
 class _Ways:
     """The benchmark's model and its fast inference ways (sharing the model's head)."""
@@ -362,8 +358,8 @@ def _time_ways(
             result.max_diff_fp32 = max(result.max_diff_fp32, float((ref - out32).abs().max()))
             result.max_diff_bf16 = max(result.max_diff_bf16, float((ref - out16.float()).abs().max()))
             ref_decision = decide(ref, CANDIDATE_THRESHOLDS)
-            result.agree_fp32 += _same(ref_decision, decide(out32, CANDIDATE_THRESHOLDS))
-            result.agree_bf16 += _same(ref_decision, decide(out16, CANDIDATE_THRESHOLDS))
+            result.agree_fp32 += same_decision(ref_decision, decide(out32, CANDIDATE_THRESHOLDS))
+            result.agree_bf16 += same_decision(ref_decision, decide(out16, CANDIDATE_THRESHOLDS))
     return result
 
 
@@ -514,8 +510,10 @@ def _run(
         max_diff_bf16=timings.max_diff_bf16,
         agree_fp32=timings.agree_fp32,
         agree_bf16_timed=timings.agree_bf16,
-        agree_bf16=sum(_same(a, b) for a, b in zip(decisions32, decisions16, strict=True)),
-        agree_bf16_nearest=sum(_same(a, b) for a, b in zip(decisions32, nearest_decisions16, strict=True)),
+        agree_bf16=sum(same_decision(a, b) for a, b in zip(decisions32, decisions16, strict=True)),
+        agree_bf16_nearest=sum(
+            same_decision(a, b) for a, b in zip(decisions32, nearest_decisions16, strict=True)
+        ),
         max_diff_bf16_nearest=float((nearest_logits16 - logits32).abs().max()),
         max_diff_bf16_agreement=float((logits16 - logits32).abs().max()),
         rounding_calibration_s=ways.rounding_s,

@@ -22,6 +22,7 @@ import torch
 from torch import Tensor, nn
 
 from vtlog.models import GraspOutcomeModel
+from vtlog.replay.rules import same_decision
 
 
 @dataclass(frozen=True)
@@ -101,7 +102,7 @@ def measure_int8(
         int8_logits, fp32_logits = ways["int8"](inputs), vtlog_fp32(inputs)
         max_diff = max(max_diff, float((int8_logits - fp32_logits).abs().max()))
         a, b = decide(int8_logits), decide(fp32_logits)
-        agree += (a is None and b is None) or (a is not None and b is not None and abs(a - b) < 1e-9)
+        agree += same_decision(a, b)
         if progress is not None and episodes % 25 == 0:
             progress(f"int8 agreement: {agree} of {episodes} episodes equal so far")
     return Int8Trial(

@@ -74,6 +74,11 @@ def parse_thresholds(text: str) -> np.ndarray:
         ) from err
 
 
+def same_decision(a: float | None, b: float | None) -> bool:
+    """Two decisions agree: both declined, or the same candidate threshold."""
+    return (a is None and b is None) or (a is not None and b is not None and abs(a - b) < 1e-9)
+
+
 def safe_mask(probabilities: np.ndarray) -> np.ndarray:
     """Candidates whose most probable class is safe; probabilities is (K, 3)."""
     return np.asarray(np.argmax(probabilities, axis=1) == SAFE)
