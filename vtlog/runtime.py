@@ -45,21 +45,28 @@ def usable_cpus() -> int:
         return os.cpu_count() or 1
 
 
-def default_threads() -> int:
+def default_threads(idle: float | None = None) -> int:
     """Intra-op threads for torch work: torch's default, but no more than the idle CPUs.
 
-    Idle CPUs: the usable CPU count less the 1-minute load average, rounded, at least 1. OpenMP
-    threads spin at barriers while a peer is descheduled, so on busy CPUs one thread beats two.
+    Idle CPUs: those idle over the last 0.25 s (`idle_cpus_now`), else, without /proc/stat, the
+    usable CPU count less the 1-minute load average; rounded, at least 1. OpenMP threads spin at
+    barriers while a peer is descheduled, so on busy CPUs one thread beats two. The load average
+    lags by about a minute both ways: right after the demo's own simulation and conversion on 2
+    cores it read 1.5-2, so training ran on one thread of an idle machine. `idle`: the idle CPU
+    count to use instead of measuring.
     """
     import torch  # not at module level: conversion workers use this module without any model
 
     current = torch.get_num_threads()
     cpus = usable_cpus()
-    try:
-        load = os.getloadavg()[0]
-    except OSError:
-        return current
-    return max(1, min(current, cpus, round(cpus - load)))
+    if idle is None:
+        idle = idle_cpus_now()
+    if idle is None:
+        try:
+            idle = cpus - os.getloadavg()[0]
+        except OSError:
+            return current
+    return max(1, min(current, cpus, round(idle)))
 
 
 def die_with_parent(parent_pid: int) -> None:
@@ -130,15 +137,9 @@ def torch_threads(threads: int | None = None) -> Iterator[None]:
 
 
 def decision_threads(idle: float | None = None) -> int:
-    """Intra-op threads for a latency-bound decision: torch's default, but no more than the CPUs
+    """Intra-op threads for a latency-bound decision: `default_threads`, no more than the CPUs
     idle right now (at least 1). A thread more than the idle CPUs makes every OpenMP barrier wait
     for a descheduled peer: measured on a 2-core Xeon with one busy competitor, a paper-size
     decision took 1.6x as long on 2 threads as on 1 (docs/performance.md). `idle`: the idle CPU
-    count to use (default: `idle_cpus_now()`, else the load average as `default_threads`)."""
-    import torch
-
-    if idle is None:
-        idle = idle_cpus_now()
-    if idle is None:
-        return default_threads()
-    return max(1, min(torch.get_num_threads(), usable_cpus(), round(idle)))
+    count to use (default: `idle_cpus_now()`, else the load average)."""
+    return default_threads(idle)

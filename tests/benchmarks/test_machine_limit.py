@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 import torch
 
+from vtlog import runtime
 from vtlog.benchmarks.competitor import competing_load
 from vtlog.benchmarks.decision import CANDIDATE_THRESHOLDS, format_report, make_episodes, run_decision_bench
 from vtlog.benchmarks.machine import decision_flops, matmul_peak_gflops
@@ -64,6 +65,22 @@ def test_decision_threads_follow_the_idle_cpus() -> None:
     assert decision_threads(idle=0.0) == 1
     assert decision_threads(idle=0.4) == 1
     assert decision_threads(idle=1000.0) == min(torch.get_num_threads(), len(os.sched_getaffinity(0)))
+
+
+def test_default_threads_read_the_cpus_idle_now_not_the_lagging_load_average(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    # Right after a step that kept both cores busy the 1-minute load still reads ~2 while the
+    # CPUs are idle: threads follow the CPUs idle now; the load average only where /proc is absent.
+    most = min(torch.get_num_threads(), len(os.sched_getaffinity(0)))
+    monkeypatch.setattr(runtime.os, "getloadavg", lambda: (float(os.cpu_count() or 1), 0.0, 0.0))
+    monkeypatch.setattr(runtime, "idle_cpus_now", lambda: 1000.0)
+    assert runtime.default_threads() == most
+    monkeypatch.setattr(runtime, "idle_cpus_now", lambda: 0.3)
+    assert runtime.default_threads() == 1
+    monkeypatch.setattr(runtime, "idle_cpus_now", lambda: None)  # no /proc/stat: the load average
+    assert runtime.default_threads() == 1
+    assert runtime.default_threads(idle=1000.0) == most
 
 
 def test_idle_cpus_read_proc_stat(tmp_path: Path) -> None:

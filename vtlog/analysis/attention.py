@@ -49,7 +49,7 @@ from vtlog.models import BlockAttention, GraspOutcomeModel, InputGeometry
 from vtlog.models.checkpoint import CheckpointConfig, load_grasp_model
 from vtlog.models.errors import CheckpointError
 from vtlog.models.precision import PrecisionChoice, autocast_for, choose_precision
-from vtlog.runtime import torch_threads
+from vtlog.runtime import default_threads, torch_threads
 
 ROLLOUT_FAMILIES = ("timesformer", "vivit")
 OVERLAY_ALPHA = 0.45  # share of the heat colour in an overlay pixel
@@ -346,7 +346,7 @@ def write_temporal_csv(episodes: Sequence[EpisodeAttention], path: Path) -> None
 class AttentionWorker:
     """The model loaded once; per call, one episode's rollout, overlay copy and frame grid: the
     local loop's worker and, with --executor ray, each Ray actor's. `threads`: torch's intra-op
-    threads per call (None: the idle CPUs at the time of the call, as training and noise)."""
+    threads per call (None: the idle CPUs when the worker is made, as training and noise)."""
 
     def __init__(
         self,
@@ -361,7 +361,9 @@ class AttentionWorker:
             loaded = load_grasp_model(checkpoint, "cpu")
             loaded[0].eval()
         self.model, self.config = loaded
-        self.out_dir, self.precision, self.overwrite, self.threads = out_dir, precision, overwrite, threads
+        self.out_dir, self.precision, self.overwrite = out_dir, precision, overwrite
+        # Measured once: sampling the idle CPUs takes 0.25 s, a tenth of an episode's rollout.
+        self.threads = threads or default_threads()
 
     def run(self, found_file: EpisodeFile) -> EpisodeAttention:
         path, relative = found_file.path, found_file.relative

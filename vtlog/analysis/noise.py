@@ -34,7 +34,7 @@ from vtlog.inputs.model_inputs import GraspInputs, inputs_for_model, model_modal
 from vtlog.models import GraspOutcomeModel
 from vtlog.models.checkpoint import load_grasp_model
 from vtlog.models.precision import PrecisionChoice, autocast_for, choose_precision
-from vtlog.runtime import torch_threads
+from vtlog.runtime import default_threads, torch_threads
 
 NOISE_MODALITIES = ("visual", "tactile")
 DEFAULT_SIGMAS = (20.0, 50.0, 100.0)
@@ -287,7 +287,7 @@ class NoiseRequest:
 class NoiseWorker:
     """The model loaded once and the noise cells of one episode per call: the local loop's worker
     and, with --executor ray, each Ray actor's. `threads`: torch's intra-op threads per call
-    (None: the idle CPUs at the time of the call, as training)."""
+    (None: the idle CPUs when the worker is made, as training)."""
 
     def __init__(
         self,
@@ -300,7 +300,9 @@ class NoiseWorker:
         if model is None:
             model = load_grasp_model(checkpoint, "cpu")[0]
             model.eval()
-        self.model, self.request, self.precision, self.threads = model, request, precision, threads
+        self.model, self.request, self.precision = model, request, precision
+        # Measured once: sampling the idle CPUs takes 0.25 s a call.
+        self.threads = threads or default_threads()
 
     def cells(self, job: tuple[Path, int]) -> EpisodeNoise:
         """The cells of the episode at `job` = (path, its position in the run)."""
