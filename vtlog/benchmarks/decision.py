@@ -470,6 +470,8 @@ def _run(
     decisions16 = [decide(x, CANDIDATE_THRESHOLDS) for x in logits16]
     nearest_decisions16 = [decide(x, CANDIDATE_THRESHOLDS) for x in nearest_logits16]
     int8_trial = None
+    if int8_episodes > 0 and device != "cpu":
+        say(f"int8: not measured on {device}: torch's dynamic int8 linear layers run on the CPU only")
     if int8_episodes > 0 and device == "cpu":
         say(
             f"int8: dynamic quantisation of the encoders' linear layers, timed beside fp32; "
