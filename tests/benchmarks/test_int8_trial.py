@@ -34,7 +34,7 @@ def test_measure_int8_times_three_ways_and_counts_agreement() -> None:
     episodes = [_inputs(model, e) for e in make_episodes(model, 4, 0, "cpu")]
     trial = measure_int8(
         model,
-        lambda x: fast.score_thresholds(fast.embed(*x), thresholds)[0],
+        fast,
         episodes[:1],
         episodes,
         thresholds,

@@ -479,7 +479,7 @@ def _run(
         )
         int8_trial = measure_int8(
             model,
-            lambda x: ways.fast32.score_thresholds(ways.fast32.embed(*x), thresholds)[0],
+            ways.fast32,
             [_inputs(model, e) for e in timed],
             # One episode at a time: a hundred paper-size episodes would hold 2 GB of pixels.
             (_inputs(model, make_episodes(model, 1, seed + INT8_SEED_OFFSET + i, device)[0]) for i in range(int8_episodes)),

@@ -22,6 +22,7 @@ import torch
 from torch import Tensor, nn
 
 from vtlog.models import GraspOutcomeModel
+from vtlog.models.inference import InferenceModel
 from vtlog.replay.rules import same_decision
 
 
@@ -63,14 +64,14 @@ def quantised_copy(model: GraspOutcomeModel) -> GraspOutcomeModel:
 Inputs = tuple[Tensor | None, Tensor | None, Tensor | None, Tensor | None]
 
 
-def _scores(model: GraspOutcomeModel, inputs: Inputs, thresholds: Tensor) -> Tensor:
+def _scores(model: GraspOutcomeModel | InferenceModel, inputs: Inputs, thresholds: Tensor) -> Tensor:
     with torch.inference_mode():
         return model.score_thresholds(model.embed(*inputs), thresholds.reshape(1, -1))[0]
 
 
 def measure_int8(
     model: GraspOutcomeModel,
-    vtlog_fp32: Callable[[Inputs], Tensor],
+    vtlog_fp32: InferenceModel,
     timed: Sequence[Inputs],
     agreement: Iterable[Inputs],
     thresholds: Tensor,
@@ -78,14 +79,14 @@ def measure_int8(
     timings: int = 3,
     progress: Callable[[str], None] | None = None,
 ) -> Int8Trial:
-    """Time int8, the model's fp32 modules and vtlog's fp32 path (`vtlog_fp32`: inputs -> logits
-    (K, 3)) interleaved on the `timed` inputs, `timings` times each; then compare int8's decisions
+    """Time int8, the model's fp32 modules and vtlog's fp32 path (`vtlog_fp32`, the model's fp32
+    `InferenceModel`) interleaved on the `timed` inputs, `timings` times each; then compare int8's decisions
     with vtlog fp32's on `agreement` (read once, one episode at a time)."""
     quantised = quantised_copy(model)
     ways: dict[str, Callable[[Inputs], Tensor]] = {
         "int8": lambda x: _scores(quantised, x, thresholds),
         "fp32_modules": lambda x: _scores(model, x, thresholds),
-        "vtlog_fp32": vtlog_fp32,
+        "vtlog_fp32": lambda x: _scores(vtlog_fp32, x, thresholds),
     }
     seconds: dict[str, list[float]] = {name: [] for name in ways}
     for way in ways.values():
@@ -99,7 +100,7 @@ def measure_int8(
     agree, max_diff, episodes = 0, 0.0, 0
     for inputs in agreement:
         episodes += 1
-        int8_logits, fp32_logits = ways["int8"](inputs), vtlog_fp32(inputs)
+        int8_logits, fp32_logits = ways["int8"](inputs), ways["vtlog_fp32"](inputs)
         max_diff = max(max_diff, float((int8_logits - fp32_logits).abs().max()))
         a, b = decide(int8_logits), decide(fp32_logits)
         agree += same_decision(a, b)
