@@ -107,12 +107,19 @@ def snapshot(work: Path) -> dict[str, Any]:
 
 def content_of(path: Path) -> bytes:
     """A file's bytes; for safetensors, its header parsed (the library writes metadata keys in a
-    random order) and its tensor bytes."""
+    random order) and its tensor bytes; a training state's epoch history without its seconds."""
     data = path.read_bytes()
     if path.suffix != ".safetensors":
         return data
     size = int.from_bytes(data[:8], "little")
-    header = json.dumps(json.loads(data[8 : 8 + size]), sort_keys=True).encode()
+    parsed = json.loads(data[8 : 8 + size])
+    facts = parsed.get("__metadata__", {}).get("vtlog")
+    if facts is not None:
+        document = json.loads(facts)
+        for row in document.get("history", []):
+            row.pop("seconds", None)  # wall clock, as in metrics.csv
+        parsed["__metadata__"]["vtlog"] = document
+    header = json.dumps(parsed, sort_keys=True).encode()
     return header + data[8 + size :]
 
 
