@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import click
 
-from vtlog.sim.writer import KINDS, STORAGES, TACTILE_RENDERERS, TAXIM_SENSORS
+from vtlog.sim.writer import BAG_FORMATS, KINDS, STORAGES, TACTILE_RENDERERS, TAXIM_SENSORS
 from vtlog_cli.executor_options import executor_choice, executor_options
 
 
@@ -27,6 +27,10 @@ from vtlog_cli.executor_options import executor_choice, executor_options
     help="ROS 2 bag storage (rosbag kind).",
 )  # fmt: skip
 @click.option(
+    "--bag-format", type=click.Choice(BAG_FORMATS), default="both", show_default=True,
+    help="rosbag kind: a ROS 1 and a ROS 2 bag of the same messages per recording, or only one.",
+)  # fmt: skip
+@click.option(
     "--tactile-renderer", type=click.Choice(TACTILE_RENDERERS), default="vtlog", show_default=True,
     help="GelSight frames from vtlog's shading (fast) or taxim's calibrated optics (the taxim extra).",
 )  # fmt: skip
@@ -37,7 +41,7 @@ from vtlog_cli.executor_options import executor_choice, executor_options
 @click.option("--force", is_flag=True, help="Replace a non-empty output folder.")
 @executor_options
 def synth(
-    kind: str, out_dir: str, episodes: int, classes: tuple[str, ...], seed: int, jobs: int, storage: str,
+    kind: str, out_dir: str, episodes: int, classes: tuple[str, ...], seed: int, jobs: int, storage: str, bag_format: str,
     tactile_renderer: str, taxim_sensor: str, force: bool, executor: str, ray_address: str | None,
 ) -> None:  # fmt: skip
     """Simulate grasps and write them as a fruit, slip or rosbag dataset (+ vtlog_truth.json)."""
@@ -47,7 +51,7 @@ def synth(
     names = [name.strip() for item in classes for name in item.split(",") if name.strip()]
     report = synthesize(
         kind, out_dir, episodes=episodes, classes=names or None, seed=seed, jobs=jobs, force=force,
-        storage=storage, tactile=TactileOptions(tactile_renderer, taxim_sensor),
+        storage=storage, bag_format=bag_format, tactile=TactileOptions(tactile_renderer, taxim_sensor),
         executor=executor_choice(executor, ray_address),
     )  # fmt: skip
     click.echo(

@@ -11,6 +11,7 @@ from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
 from vtlog.sim import read_truth, synthesize
+from vtlog.sim.errors import SimulatorError
 
 PHASES = ["pinch_start", "pinch_end", "slide_start", "slide_end", "grasp_start", "grasp_end"]
 
@@ -131,3 +132,34 @@ def test_ros2_mcap_storage(tmp_path: Path) -> None:
     assert list(folder.glob("*.mcap"))
     msgs = _messages(folder, Stores.ROS2_HUMBLE)
     assert [m.data for _, m in msgs["/grasp/phase"]] == PHASES
+
+
+@pytest.mark.parametrize("bag_format, kept", [("ros1", "recording_ros1.bag"), ("ros2", "recording_ros2")])
+def test_one_bag_format_writes_the_same_bytes_as_beside_the_other(
+    tmp_path: Path, rosbag_dataset: Path, bag_format: str, kept: str
+) -> None:
+    """--bag-format ros1|ros2 leaves out the other bag; the one written is byte-identical to the
+    same bag of the default pair (the demo relies on that to write one bag a recording)."""
+    alone = tmp_path / "alone"
+    synthesize(
+        "rosbag",
+        alone,
+        episodes=2,
+        classes=["apple", "orange"],
+        seed=0,
+        bag_format=bag_format,
+        progress=False,
+    )
+    recording = alone / "recording_000"
+    assert sorted(p.name for p in recording.iterdir()) == [kept]
+    for path in sorted((recording / kept).rglob("*")) if (recording / kept).is_dir() else [recording / kept]:
+        twin = rosbag_dataset / "recording_000" / path.relative_to(recording)
+        assert path.read_bytes() == twin.read_bytes(), path.name
+    truth = read_truth(alone)
+    assert all(record["bags"] == [f"recording_000/{kept}"] for record in truth["episodes"].values())
+
+
+def test_unknown_bag_format_is_refused(tmp_path: Path) -> None:
+    with pytest.raises(SimulatorError, match="unknown bag format 'ros3'"):
+        synthesize("rosbag", tmp_path / "bags", episodes=1, bag_format="ros3", progress=False)
+    assert not (tmp_path / "bags").exists()

@@ -2,7 +2,8 @@
 
 Layout: ``<root>/recording_NNN/recording_ros1.bag`` (``Stores.ROS1_NOETIC``, lz4 chunks) and
 ``<root>/recording_NNN/recording_ros2/`` (``Stores.ROS2_HUMBLE``, rosbag2 version 9, sqlite3
-storage by default, mcap with ``storage="mcap"``). Both bags hold the same messages.
+storage by default, mcap with ``storage="mcap"``). Both bags hold the same messages;
+``bag_format`` "ros1" or "ros2" writes only that one (its bytes are those it has beside the other).
 Truth keys: ``"recording_NNN#<grasp index>"`` (grasp index from 0 within the recording).
 
 Topics (ROS 1 / ROS 2):
@@ -58,7 +59,14 @@ from vtlog.sim.errors import SimulatorError
 from vtlog.sim.grasp import FPS, RenderedAction, Scene, pinch_states, render_grasp, slide_states
 from vtlog.sim.objects import draw_instance, object_class
 from vtlog.sim.truth import write_npz
-from vtlog.sim.writer import DEFAULT_OPTIONS, DEFAULT_TACTILE, STORAGES, TactileOptions, WriterOptions
+from vtlog.sim.writer import (
+    BAG_FORMATS,
+    DEFAULT_OPTIONS,
+    DEFAULT_TACTILE,
+    STORAGES,
+    TactileOptions,
+    WriterOptions,
+)
 
 KIND_KEY = 3
 GRASPS_PER_RECORDING = 3
@@ -98,6 +106,13 @@ def check_storage(storage: str) -> str:
     return storage
 
 
+def check_bag_format(bag_format: str) -> str:
+    """Validate which bags to write."""
+    if bag_format not in BAG_FORMATS:
+        raise SimulatorError(f"unknown bag format {bag_format!r}; choose one of {', '.join(BAG_FORMATS)}")
+    return bag_format
+
+
 @dataclass(frozen=True)
 class RecordingJob:
     """One recording of several grasps."""
@@ -108,10 +123,17 @@ class RecordingJob:
     seed: int
     storage: str = "sqlite3"
     tactile: TactileOptions = DEFAULT_TACTILE
+    bag_format: str = "both"
 
     @property
     def name(self) -> str:
         return f"recording_{self.recording:03d}"
+
+    @property
+    def bags(self) -> list[str]:
+        """The bags this recording writes, relative to the dataset root."""
+        names = {"ros1": [ROS1_BAG], "ros2": [ROS2_BAG], "both": [ROS1_BAG, ROS2_BAG]}[self.bag_format]
+        return [f"{self.name}/{name}" for name in names]
 
 
 def plan(
@@ -119,11 +141,12 @@ def plan(
 ) -> list[RecordingJob]:
     """Recordings of up to three grasps; classes cycle over the global grasp index."""
     storage = check_storage(options.storage)
+    bag_format = check_bag_format(options.bag_format)
     jobs = []
     for r in range(math.ceil(episodes / GRASPS_PER_RECORDING)):
         indices = range(r * GRASPS_PER_RECORDING, min((r + 1) * GRASPS_PER_RECORDING, episodes))
         grasps = tuple((i, classes[i % len(classes)]) for i in indices)
-        jobs.append(RecordingJob(r, grasps, seed, storage, options.tactile))
+        jobs.append(RecordingJob(r, grasps, seed, storage, options.tactile, bag_format))
     return jobs
 
 
@@ -137,24 +160,30 @@ class _Message:
 
 
 class _BagPair:
-    """Both bag writers behind one reorder buffer (latencies may swap neighbouring messages)."""
+    """The recording's bag writers (ROS 1, ROS 2 or both) behind one reorder buffer (latencies
+    may swap neighbouring messages). The buffer and the RNG do not depend on which bags are
+    written, so a bag's bytes are the same alone or beside the other."""
 
-    def __init__(self, folder: Path, storage: str, rng: np.random.Generator) -> None:
+    def __init__(self, folder: Path, storage: str, bag_format: str, rng: np.random.Generator) -> None:
         self.rng = rng
         self.ts1 = get_typestore(Stores.ROS1_NOETIC)
         self.ts2 = get_typestore(Stores.ROS2_HUMBLE)
-        self.ros1 = Ros1Writer(folder / ROS1_BAG)
-        self.ros1.set_compression(Ros1Writer.CompressionFormat.LZ4)
-        plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
-        self.ros2 = Ros2Writer(folder / ROS2_BAG, version=9, storage_plugin=plugin)
-        self.ros1.open()
-        self.ros2.open()
+        self.ros1: Ros1Writer | None = None
+        self.ros2: Ros2Writer | None = None
         self.conn1: dict[str, Any] = {}
         self.conn2: dict[str, Any] = {}
-        for key, (topic, msgtype) in {**TOPICS_ROS1, **TOPICS_COMMON}.items():
-            self.conn1[key] = self.ros1.add_connection(topic, msgtype, typestore=self.ts1)
-        for key, (topic, msgtype) in {**TOPICS_ROS2, **TOPICS_COMMON}.items():
-            self.conn2[key] = self.ros2.add_connection(topic, msgtype, typestore=self.ts2)
+        if bag_format in ("both", "ros1"):
+            self.ros1 = Ros1Writer(folder / ROS1_BAG)
+            self.ros1.set_compression(Ros1Writer.CompressionFormat.LZ4)
+            self.ros1.open()
+            for key, (topic, msgtype) in {**TOPICS_ROS1, **TOPICS_COMMON}.items():
+                self.conn1[key] = self.ros1.add_connection(topic, msgtype, typestore=self.ts1)
+        if bag_format in ("both", "ros2"):
+            plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
+            self.ros2 = Ros2Writer(folder / ROS2_BAG, version=9, storage_plugin=plugin)
+            self.ros2.open()
+            for key, (topic, msgtype) in {**TOPICS_ROS2, **TOPICS_COMMON}.items():
+                self.conn2[key] = self.ros2.add_connection(topic, msgtype, typestore=self.ts2)
         self.heap: list[_Message] = []
         self.order = 0
         self.seq: dict[str, int] = {}
@@ -170,8 +199,9 @@ class _BagPair:
     def close(self) -> None:
         while self.heap:
             self._write(heapq.heappop(self.heap))
-        self.ros1.close()
-        self.ros2.close()
+        for writer in (self.ros1, self.ros2):
+            if writer is not None:
+                writer.close()
 
     def _header(self, ts: Typestore, key: str, stamp_ns: int, ros1: bool) -> Any:
         time_cls = ts.types["builtin_interfaces/msg/Time"]
@@ -185,10 +215,10 @@ class _BagPair:
         return header_cls(stamp=stamp, frame_id=frame_id)
 
     def _write(self, msg: _Message) -> None:
-        raw1 = self._serialize(msg, ros1=True)
-        raw2 = self._serialize(msg, ros1=False)
-        self.ros1.write(self.conn1[msg.key], msg.log_ns, raw1)
-        self.ros2.write(self.conn2[msg.key], msg.log_ns, raw2)
+        if self.ros1 is not None:
+            self.ros1.write(self.conn1[msg.key], msg.log_ns, self._serialize(msg, ros1=True))
+        if self.ros2 is not None:
+            self.ros2.write(self.conn2[msg.key], msg.log_ns, self._serialize(msg, ros1=False))
 
     def _serialize(self, msg: _Message, *, ros1: bool) -> bytes:
         ts = self.ts1 if ros1 else self.ts2
@@ -289,7 +319,7 @@ def run(job: RecordingJob, root: Path) -> JobResult:
     folder = root / job.name
     folder.mkdir(parents=True, exist_ok=True)
     setup_seed = int(rng.integers(0, 2**31 - 1))
-    bags = _BagPair(folder, job.storage, rng)
+    bags = _BagPair(folder, job.storage, job.bag_format, rng)
     result = JobResult()
     now = BASE_TIME_NS + job.recording * 3600 * 10**9
     try:
@@ -316,7 +346,7 @@ def run(job: RecordingJob, root: Path) -> JobResult:
                 "safe_interval": list(inst.safe_interval),
                 "threshold": threshold,
                 "candidates": inst.grid,
-                "bags": [f"{job.name}/{ROS1_BAG}", f"{job.name}/{ROS2_BAG}"],
+                "bags": job.bags,
                 "stamps_ns": {
                     "pinch": [pinch_stamps[0], pinch_stamps[-1]],
                     "slide": [slide_stamps[0], slide_stamps[-1]],

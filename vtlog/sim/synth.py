@@ -100,6 +100,7 @@ def synthesize(
     force: bool = False,
     progress: bool = True,
     storage: str = "sqlite3",
+    bag_format: str = "both",
     tactile: TactileOptions = DEFAULT_TACTILE,
     executor: ExecutorChoice = LOCAL,
 ) -> SynthReport:
@@ -107,10 +108,10 @@ def synthesize(
 
     ``episodes`` is the number of grasps (fruit samples, slip grasps, rosbag grasps);
     ``classes`` defaults to the six fruits (fruit, rosbag) or the rigid objects (slip);
-    ``storage`` (rosbag only): the ROS 2 bag's storage, "sqlite3" or "mcap" (a ROS 1 bag is
-    always written beside it); ``tactile``: the GelSight renderer, vtlog's (default, fast) or
-    taxim's with a real sensor's calibration (the `taxim` extra; same grasps, other GelSight
-    pixels). Byte-identical for the same arguments whatever ``jobs`` and ``executor`` are.
+    ``storage`` (rosbag only): the ROS 2 bag's storage, "sqlite3" or "mcap"; ``bag_format``
+    (rosbag only): "both" (a ROS 1 bag beside the ROS 2 one), "ros1" or "ros2" alone;
+    ``tactile``: the GelSight renderer, vtlog's (default, fast) or taxim's with a real sensor's
+    calibration (the `taxim` extra; same grasps, other GelSight pixels). Byte-identical for the same arguments whatever ``jobs`` and ``executor`` are.
     With ``executor`` ray the plan runs as Ray tasks, one per contiguous batch of jobs (``jobs``
     batches, or two per CPU of the cluster where ``jobs`` is 1), writing into the hidden staging
     folder beside ``out_dir``, which must be on a file system every node sees.
@@ -132,7 +133,14 @@ def synthesize(
     _check_out_dir(out, force)
     started = time.perf_counter()
     writer = WRITERS[kind]
-    plan = list(writer.plan(list(chosen), episodes, seed, WriterOptions(storage=storage, tactile=tactile)))
+    plan = list(
+        writer.plan(
+            list(chosen),
+            episodes,
+            seed,
+            WriterOptions(storage=storage, bag_format=bag_format, tactile=tactile),
+        )
+    )
     out.parent.mkdir(parents=True, exist_ok=True)
     for stale in out.parent.iterdir():  # what killed runs left beside the output
         if stale.name.startswith(".") and is_stale(stale):

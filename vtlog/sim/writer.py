@@ -20,6 +20,9 @@ KINDS: tuple[Kind, ...] = ("fruit", "slip", "rosbag")
 """The source layouts the simulator writes: fruit (gtlidar-fruit), slip (li2018-slip), rosbag."""
 STORAGES = ("sqlite3", "mcap")
 """ROS 2 bag storages the rosbag writer offers."""
+BAG_FORMATS = ("both", "ros1", "ros2")
+"""Which bags the rosbag writer writes per recording: a ROS 1 and a ROS 2 bag of the same
+messages (the default, for testing both readers), or one of them (a third of the disk for ROS 2)."""
 
 
 TACTILE_RENDERERS = ("vtlog", "taxim")
@@ -45,6 +48,7 @@ class WriterOptions:
     """Layout choices a writer may take (the others ignore them)."""
 
     storage: str = "sqlite3"  # rosbag: the ROS 2 bag's storage, "sqlite3" or "mcap"
+    bag_format: str = "both"  # rosbag: one of BAG_FORMATS
     tactile: TactileOptions = DEFAULT_TACTILE
 
 
