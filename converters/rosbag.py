@@ -118,6 +118,26 @@ def _bags(src: Path) -> list[Path]:
 bags_below = _bags
 
 
+def bag_root(src: Path) -> Path:
+    """The folder a source's bags are named from: `src` itself, or the folder of a lone bag."""
+    return (src if src.is_dir() and not _is_bag(src) else src.parent).resolve()
+
+
+def episode_stems(bags: list[Path], root: Path) -> dict[Path, str]:
+    """The name each bag's episodes start with: its own name where no other bag below the root
+    has the same one; else its path below the root (labs keep a `recording/` or `rosbag2/` per
+    session folder, and two sessions must not claim the same episode files)."""
+    counts: dict[str, int] = {}
+    for bag in bags:
+        counts[safe_name(bag.stem)] = counts.get(safe_name(bag.stem), 0) + 1
+    return {
+        bag: safe_name(bag.stem)
+        if counts[safe_name(bag.stem)] == 1
+        else safe_name("_".join((*bag.relative_to(root).parent.parts, bag.stem)))
+        for bag in bags
+    }
+
+
 def _bag_format(bag: Path) -> str:
     """'ROS 1 bag, lz4 chunks' or 'ROS 2 bag, mcap storage, zstd file compression'."""
     if bag.is_file():
@@ -281,10 +301,11 @@ class RosbagConverter:
         bags = _bags(src)
         if not bags:
             raise SourceFormatError("holds no .bag file or ROS 2 bag folder", path=src)
-        root = (src if src.is_dir() and not _is_bag(src) else src.parent).resolve()
+        root = bag_root(src)
+        bags = [bag.resolve() for bag in bags]
+        stems = episode_stems(bags, root)
         planned: list[EpisodeSource] = []
         for bag in bags:
-            bag = bag.resolve()
             relative = bag.relative_to(root).as_posix()
             files = (
                 tuple(p.relative_to(root).as_posix() for p in sorted(bag.iterdir()) if p.is_file())
@@ -304,7 +325,7 @@ class RosbagConverter:
                     EpisodeSource(
                         **base,
                         object="unknown",
-                        episode_id=safe_name(bag.stem),
+                        episode_id=stems[bag],
                         source=relative,
                         files=files,
                         problem=str(err),
@@ -327,7 +348,7 @@ class RosbagConverter:
                     EpisodeSource(
                         **base,
                         object=safe_name(window.object),
-                        episode_id=f"{safe_name(bag.stem)}_{index:03d}",
+                        episode_id=f"{stems[bag]}_{index:03d}",
                         source=relative,
                         files=files,
                         details=details,
@@ -458,8 +479,9 @@ class RosbagConverter:
             whole = _with_protocol_phases(whole, scan, contact, "whole bag")
         return strategy, [whole]
 
-    def inspect_bag(self, bag: Path) -> SourceReport:
-        """What converting `bag` would make, and every problem found (`vtlog inspect`)."""
+    def inspect_bag(self, bag: Path, stem: str | None = None) -> SourceReport:
+        """What converting `bag` would make, and every problem found (`vtlog inspect`); `stem`:
+        the name its episodes start with (`episode_stems`), by default the bag's own."""
         report = SourceReport(str(bag), _bag_format(bag))
         plan: BagPlan | None = None
         try:
@@ -513,7 +535,9 @@ class RosbagConverter:
                     else f"from the {plan.strategy} topic"
                 )
                 span = f"{(window.start_ns - base) / 1e9:.3f} s .. {(window.end_ns - base) / 1e9:.3f} s"
-                report.grasps.append({"name": f"{safe_name(bag.stem)}_{index:03d}", "span": span, "why": why})
+                report.grasps.append(
+                    {"name": f"{stem or safe_name(bag.stem)}_{index:03d}", "span": span, "why": why}
+                )
                 if window.problem:
                     report.problems.append(window.problem)
         return report

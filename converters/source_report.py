@@ -137,7 +137,7 @@ def inspect_sources(
     """One report per bag below `path`, or one for a dataset folder; SourceFormatError for a
     path that matches no format."""
     from converters import detect_format
-    from converters.rosbag import CONVERTER, bags_below
+    from converters.rosbag import CONVERTER, bag_root, bags_below, episode_stems
 
     if not path.exists():
         raise SourceFormatError("does not exist", path=path)
@@ -145,7 +145,8 @@ def inspect_sources(
     if bags:
         converter = CONVERTER.with_topic_map(topic_map) if topic_map else CONVERTER
         converter = converter.with_split(split or "auto").with_salvage(salvage)
-        return [converter.inspect_bag(bag) for bag in bags]
+        stems = episode_stems([bag.resolve() for bag in bags], bag_root(path))
+        return [converter.inspect_bag(bag, stems[bag.resolve()]) for bag in bags]
     dataset = detect_format(path)
     report = SourceReport(str(path), f"{dataset.name} dataset")
     planned = dataset.plan(path)

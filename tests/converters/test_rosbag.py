@@ -78,3 +78,21 @@ def test_a_bag_cut_short_fails_with_what_to_run(tmp_path: Path, storage: str, hi
     assert not summary.ok and not (tmp_path / "out").exists()
     message = summary.failed[0].message
     assert "cannot open bag" in message and hint in message, message
+
+
+def test_bags_of_the_same_name_in_session_folders_all_convert(tmp_path: Path) -> None:
+    """Labs keep one `recording` bag per session folder: the episodes of each are named by the
+    bag's path below the source, where a lone bag keeps its own name (found by the demo's bags)."""
+    root = tmp_path / "bags"
+    for session in ("monday", "tuesday"):
+        (root / session).mkdir(parents=True)
+        make_bag(root / session / "recording", storage="sqlite3", grasps=1)
+    make_bag(root / "kiwi.bag", storage="ros1", grasps=1)
+    summary = convert_sources([root], tmp_path / "out", jobs=1, progress=False)
+    assert summary.ok, summary.failed
+    names = sorted(p.stem for p in (tmp_path / "out").rglob("*.mcap"))
+    assert names == ["kiwi_000", "monday_recording_000", "tuesday_recording_000"]
+    sources = {
+        Episode.open(p).metadata["vtlog.episode"]["source"] for p in (tmp_path / "out").rglob("*.mcap")
+    }
+    assert sources == {"kiwi.bag", "monday/recording", "tuesday/recording"}
