@@ -47,7 +47,7 @@ class DemoPlan:
             # swung between 0.22 and 0.44 over the last epochs (one run each, docs/experiments.md)
             return cls(fruit_episodes=36, unseen_episodes=6, bag_grasps=2, preset="tiny", epochs=24, lr=1e-3, noise_episodes=2,
                        noise_repeats=3, attention_episodes=1)  # fmt: skip
-        return cls(fruit_episodes=80, unseen_episodes=10, bag_grasps=3, preset="small", epochs=20, lr=1e-3, noise_episodes=6,
+        return cls(fruit_episodes=70, unseen_episodes=10, bag_grasps=3, preset="small", epochs=20, lr=1e-3, noise_episodes=6,
                    noise_repeats=10, attention_episodes=2)  # fmt: skip
 
 

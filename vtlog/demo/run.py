@@ -31,8 +31,9 @@ from vtlog.training.train import TrainConfig, TrainResult, train
 from vtlog.viz.foxglove_layout import write_foxglove_layout
 from vtlog.viz.threshold_histogram import load_chosen_thresholds, plot_threshold_histogram
 
-REPLAY_COPIES = 4
-"""Replayed episodes that get an annotated copy (the first ones: the viewers' and attention's)."""
+REPLAY_COPIES = 2
+"""Replayed episodes that get an annotated copy (the first ones: the viewers' and attention's);
+each copy holds every frame again (~21 MB), and the report lists every decision without them."""
 
 
 def _step(result: DemoResult, name: str, echo: Callable[[str], None]) -> Callable[[], None]:
@@ -72,8 +73,10 @@ def _simulate(sources: Path, plan: DemoPlan, seed: int, jobs: int, progress: boo
                        jobs=jobs, progress=progress)  # fmt: skip
     unseen = synthesize("fruit", sources / UNSEEN, episodes=plan.unseen_episodes, classes=[UNSEEN], seed=seed + 1,
                         jobs=jobs, progress=progress)  # fmt: skip
+    # One ROS 2 bag: the default pair would convert the same grasps twice, and the ROS 1 bag's raw
+    # camera frames make its episodes 40 MB each against 7 MB from the ROS 2 bag's JPEGs.
     bags = synthesize("rosbag", sources / "bags", episodes=plan.bag_grasps, classes=list(SEEN), seed=seed + 2,
-                      jobs=jobs, progress=progress)  # fmt: skip
+                      jobs=jobs, progress=progress, bag_format="ros2")  # fmt: skip
     return _Sources(fruit, unseen, bags)
 
 
