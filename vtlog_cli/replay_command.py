@@ -8,7 +8,7 @@ import click
 
 from vtlog.episode.contract import DEFAULT_THRESHOLDS
 from vtlog.errors import VtlogError
-from vtlog.replay.rules import DEFAULT_MARGIN, LEARNED_MARGIN, RULES
+from vtlog.replay.rules import DEFAULT_MARGIN, DEFAULT_RULE, LEARNED_MARGIN, RULES
 from vtlog_cli.errors import CommandFailed, echo_warnings
 from vtlog_cli.executor_options import executor_choice, executor_options
 
@@ -42,16 +42,17 @@ from vtlog_cli.executor_options import executor_choice, executor_options
 @click.option(
     "--rule",
     type=click.Choice(RULES),
-    default="interval",
+    default=DEFAULT_RULE,
     show_default=True,
-    help="Decision rule written to /replay/decision (the report compares both).",
+    help="Decision rule written to /replay/decision (the report compares them all).",
 )
 @click.option(
     "--margin",
     type=click.FloatRange(0.0, 1.0),
     default=None,
-    help=f"interval rule: no decision when p(safe) is below this (at the interval head's centre "
-    f"[{LEARNED_MARGIN}], or the paper head's safe run's mean [{DEFAULT_MARGIN}]).",
+    help=f"interval and blend rules: no decision when p(safe) is below this (at the interval head's "
+    f"centre, or the blend's best candidate [{LEARNED_MARGIN}]; the paper head's safe run's mean "
+    f"[{DEFAULT_MARGIN}]).",
 )
 @click.option("--device", type=click.Choice(["cpu", "cuda"]), default="cpu", show_default=True)
 @click.option(

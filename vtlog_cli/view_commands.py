@@ -120,7 +120,7 @@ def plot() -> None:
 )
 @click.option(
     "--rule",
-    type=click.Choice(["paper", "interval"]),
+    type=click.Choice(["paper", "interval", "blend"]),
     help="Which rule's choices to count (default: the rule the run wrote).",
 )
 def plot_thresholds(replay_out: Path, output: Path | None, rule: str | None) -> None:

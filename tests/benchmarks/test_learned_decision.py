@@ -3,8 +3,10 @@ the default head (interval, with the auxiliary object-class loss) trained on 36 
 of five fruits, scored on the 12 held-out ones, against the fixed threshold and the per-class
 table learned from the same 36 training labels. One thread, so the figures are exact.
 
-Measured (vtlog bench learn --seeds 1 --threads 1): see SEED and the margins below; the
-spread over seeds is in docs/experiments.md."""
+Measured (vtlog bench learn --seeds 1 --threads 1, 2-core AMD EPYC, AVX2): the blend rule (the
+default decision) 9 of 12, the interval rule alone 8, the per-class table 7, the fixed threshold
+6; on the 8 kiwi grasps blend 4, fixed 3. The asserts leave one grasp of room for another CPU's
+float rounding; the spread over seeds is in docs/experiments.md."""
 
 from __future__ import annotations
 
@@ -30,8 +32,13 @@ def test_the_default_head_beats_the_fixed_threshold_on_held_out_grasps(tmp_path:
         progress=False,
     )
     held_out = bench.runs[0].groups["held_out_seen"]
-    learned, fixed, table = (held_out[name]["success"] for name in ("interval", "fixed", "per_class"))
-    print(f"seed {SEED}: learned {learned:.3f}, fixed {fixed:.3f}, per-class table {table:.3f}")
-    assert held_out["interval"]["grasps"] == 12
-    assert learned >= fixed + 2 / 12  # two held-out grasps more than the fixed threshold gets right
-    assert learned >= table
+    blend, interval, fixed, table = (
+        held_out[name]["success"] for name in ("blend", "interval", "fixed", "per_class")
+    )
+    print(f"seed {SEED}: blend {blend:.3f}, interval {interval:.3f}, fixed {fixed:.3f}, table {table:.3f}")
+    assert held_out["blend"]["grasps"] == 12
+    assert blend >= fixed + 2 / 12  # measured: three held-out grasps more than the fixed threshold
+    assert blend >= table + 1 / 12  # measured: two more than the per-class table
+    assert interval >= fixed + 1 / 12  # the model alone, without the table: measured two more
+    unseen = bench.runs[0].groups["unseen"]
+    assert unseen["blend"]["success"] >= unseen["fixed"]["success"]  # measured: 4 against 3 of 8

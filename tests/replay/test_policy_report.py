@@ -16,12 +16,12 @@ from vtlog.replay.engine import EpisodeReplay, ReplayResult
 from vtlog.replay.report import POLICIES, policy_summary_line, write_report
 
 CANDIDATES = [float(t) for t in range(4, 17)]
-# (class, true interval, interval-rule choice, paper-rule choice)
+# (class, true interval, interval-rule choice, paper-rule choice, blend-rule choice)
 GRASPS = [
-    ("plum", (5.0, 7.5), 6.0, 6.0),
-    ("plum", (6.0, 8.0), 7.0, 9.0),
-    ("apple", (9.0, 13.0), 11.0, 8.0),
-    ("apple", (10.0, 14.0), None, 12.0),  # the interval rule declined this one
+    ("plum", (5.0, 7.5), 6.0, 6.0, 6.0),
+    ("plum", (6.0, 8.0), 7.0, 9.0, 8.5),  # the blend rule damaged this one
+    ("apple", (9.0, 13.0), 11.0, 8.0, 11.0),
+    ("apple", (10.0, 14.0), None, 12.0, 12.0),  # the interval rule declined this one
 ]
 
 
@@ -29,7 +29,7 @@ def replay_of(tmp_path: Path, baselines: dict[str, object] | None) -> ReplayResu
     source = tmp_path / "source"
     source.mkdir(exist_ok=True)
     records, episodes = {}, []
-    for index, (name, interval, chosen, paper) in enumerate(GRASPS):
+    for index, (name, interval, chosen, paper, blend) in enumerate(GRASPS):
         key = f"{name}/sample_{index:04d}"
         records[key] = {"class": name, "safe_interval": list(interval)}
         safe = [1.0 if interval[0] <= t <= interval[1] else 0.0 for t in CANDIDATES]
@@ -38,7 +38,7 @@ def replay_of(tmp_path: Path, baselines: dict[str, object] | None) -> ReplayResu
                 episode=str(tmp_path / f"{index}.mcap"), episode_id=f"e{index}", output=None, object_class=name,
                 recorded_threshold=8.0, recorded_outcome="safe", predicted_at_recorded="safe",
                 thresholds=CANDIDATES, probabilities=[[(1 - p) / 2, p, (1 - p) / 2] for p in safe],
-                decisions={"interval": chosen, "paper": paper}, decision_reasons={}, rule="interval",
+                decisions={"interval": chosen, "paper": paper, "blend": blend}, decision_reasons={}, rule="interval",
                 predicted_object_class=None, object_class_scores=[], latency_ms=1.0, source=key,
                 source_root=str(source), predicted_interval=[interval[0], interval[1], 0.3],
             )
@@ -63,6 +63,11 @@ def test_every_policy_side_by_side_and_declining_counts_as_a_grasp_not_made(tmp_
     assert (interval["safe"], interval["declined"], interval["grasps"]) == (3, 1, 4)
     assert interval["success"] == 0.75 and interval["coverage"] == 0.75 and interval["success_made"] == 1.0
     assert policies["paper"]["success"] == 0.5 and policies["paper"]["mean_distance"] == 0.5  # 9 vs 8, 8 vs 9
+    assert (policies["blend"]["safe"], policies["blend"]["damage"], policies["blend"]["declined"]) == (
+        3,
+        1,
+        0,
+    )
     assert interval["ece"] == 0.0  # p(safe) here is the truth itself
     # The per-class table knows each class's interval from its training labels; one fixed threshold cannot.
     assert policies["per_class"]["success"] == 1.0 and policies["fixed"]["success"] < 1.0
@@ -70,7 +75,10 @@ def test_every_policy_side_by_side_and_declining_counts_as_a_grasp_not_made(tmp_
     report = (tmp_path / "out" / "report.md").read_text()
     for label in POLICIES.values():
         assert label in report
-    assert "success over all grasps: interval rule 75.0% (1 declined)" in policy_summary_line(policies)
+    assert (
+        "success over all grasps: blend rule 75.0%, interval rule 75.0% (1 declined)"
+        in policy_summary_line(policies)
+    )
     rows = (tmp_path / "out" / "decisions.csv").read_text().splitlines()
     assert rows[0].endswith(
         "predicted_low,predicted_high,fixed_baseline_threshold,per_class_baseline_threshold"
@@ -81,5 +89,19 @@ def test_a_checkpoint_without_baselines_is_scored_on_the_learned_rules_and_the_c
     tmp_path: Path,
 ) -> None:
     summary = write_report(replay_of(tmp_path, None), tmp_path / "out")
-    assert set(summary.overall["policies"]) == {"interval", "paper", "hindsight_fixed", "hindsight_per_class"}
+    assert set(summary.overall["policies"]) == {
+        "blend",
+        "interval",
+        "paper",
+        "hindsight_fixed",
+        "hindsight_per_class",
+    }
     assert summary.overall["policies"]["hindsight_per_class"]["success"] == 1.0
+
+
+def test_a_report_from_before_the_blend_rule_is_scored_on_the_rules_it_has(tmp_path: Path) -> None:
+    result = replay_of(tmp_path, None)
+    for replay in result.episodes:
+        del replay.decisions["blend"]
+    summary = write_report(result, tmp_path / "out")
+    assert set(summary.overall["policies"]) == {"interval", "paper", "hindsight_fixed", "hindsight_per_class"}

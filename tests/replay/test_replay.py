@@ -18,7 +18,7 @@ from vtlog.inputs.model_inputs import inputs_for_model
 from vtlog.models import InputGeometry, build_grasp_model, checkpoint_config, save_checkpoint
 from vtlog.models.errors import CheckpointError
 from vtlog.replay.engine import Replayer, ReplaySettings, calibration_inputs, replay_episodes
-from vtlog.replay.rules import RULES, decide
+from vtlog.replay.rules import FRAME_RULES, decide
 from vtlog_cli.main import cli
 
 OBJECTS = ["apple", "lemon", "orange", "plum", "tomato"]
@@ -55,7 +55,7 @@ def test_batched_sweep_equals_per_threshold_calls(checkpoint: Path, episodes: Pa
             for t in CANDIDATES
         ])  # fmt: skip
     np.testing.assert_allclose(batched, single, atol=1e-5)
-    for rule in RULES:
+    for rule in FRAME_RULES:
         assert decide(rule, CANDIDATES, batched) == decide(rule, CANDIDATES, single)
 
 
@@ -78,8 +78,11 @@ def test_replay_writes_valid_annotated_copies_and_leaves_inputs_alone(
         [decision] = copy.decisions()
         assert list(decision.candidate_thresholds) == CANDIDATES.tolist()
         assert len(decision.scores) == 13
-        assert decision.rule == "interval" and decision.model == "vivit"
-        assert decision.decided == (replay.decisions["interval"] is not None)
+        assert decision.rule == "blend" and decision.model == "vivit"
+        assert decision.decided == (replay.decisions["blend"] is not None)
+        # This checkpoint has no per-class table: the blend rule falls back to the interval rule's choice.
+        assert replay.decisions["blend"] == replay.decisions["interval"]
+        assert replay.decision_reasons["blend"].startswith("no object head or per-class table")
         assert decision.predicted_object_class in OBJECTS and len(decision.object_class_scores) == 5
         assert [f.data for f in copy.frames("gelsight")] == [f.data for f in original.frames("gelsight")]
         assert copy.message_count == original.message_count + 1

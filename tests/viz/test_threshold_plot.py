@@ -65,20 +65,20 @@ def _expected(out: Path, rule: str) -> dict[str, list[float | None]]:
 
 def test_report_json_gives_the_chosen_thresholds_per_class(replay_out: Path) -> None:
     chosen = load_chosen_thresholds(replay_out)
-    assert chosen.rule == "interval" and chosen.model == "vivit"
+    assert chosen.rule == "blend" and chosen.model == "vivit"  # the rule the run wrote: the default
     assert chosen.candidates == CANDIDATES.tolist()
     assert {k: sorted(v, key=str) for k, v in chosen.by_class.items()} == {
-        k: sorted(v, key=str) for k, v in _expected(replay_out, "interval").items()
+        k: sorted(v, key=str) for k, v in _expected(replay_out, "blend").items()
     }
     assert sorted(chosen.by_class) == OBJECTS and len(chosen.by_class["apple"]) == 2
     counts, declined = chosen.counts("apple")
     assert sum(counts) + declined == 2
 
 
-def test_csv_and_json_agree_for_both_rules(replay_out: Path, tmp_path: Path) -> None:
+def test_csv_and_json_agree_for_every_rule(replay_out: Path, tmp_path: Path) -> None:
     csv_only = tmp_path / "decisions.csv"
     csv_only.write_bytes((replay_out / "decisions.csv").read_bytes())
-    for rule in ("paper", "interval"):
+    for rule in ("paper", "interval", "blend"):
         from_json = load_chosen_thresholds(replay_out, rule)
         from_csv = load_chosen_thresholds(csv_only, rule)
         assert from_csv.rule == rule

@@ -4,7 +4,8 @@ For each seed, on a fixed simulated split: simulate grasps of the seen fruits an
 one, convert them, train a model (the interval head by default) on three quarters of the seen
 grasps, replay every grasp, and score on the held-out seen grasps and on the unseen fruit:
 
-- the learned decision (the interval rule reading the model) and the paper's rule;
+- the learned decisions: the blend rule (the default: the model blended with the class table it
+  reads from the frames), the interval rule reading the model alone, and the paper's rule;
 - the baselines learned from the same training labels: one fixed threshold, a per-class table;
 - a readout of the simulator's TRUE latent parameters (stiffness, mass, friction, size,
   ripeness, bruise depth, class), trained with the same censored likelihood on the same
@@ -38,13 +39,22 @@ from vtlog.policies.interval_fit import fit_interval
 from vtlog.policies.scoring import GraspChoice, score_policy
 from vtlog.replay.engine import EpisodeReplay, ReplayResult, replay_episodes
 from vtlog.replay.report import group_policy_scores, load_truth, truth_records
-from vtlog.replay.rules import learned_interval_rule, parse_thresholds
+from vtlog.replay.rules import DEFAULT_RULE, learned_interval_rule, parse_thresholds
 from vtlog.sim import synthesize
 from vtlog.sim.truth import prune_to_truth
 from vtlog.training.train import TrainConfig, train
 
 GROUPS = {"held_out_seen": "held-out grasps of the seen fruits", "unseen": f"grasps of the unseen {UNSEEN}"}
-SHOWN = ("interval", "paper", "fixed", "per_class", "truth_readout", "hindsight_fixed", "hindsight_per_class")
+SHOWN = (
+    "blend",
+    "interval",
+    "paper",
+    "fixed",
+    "per_class",
+    "truth_readout",
+    "hindsight_fixed",
+    "hindsight_per_class",
+)
 READOUT_STEPS = 300
 READOUT_LR = 1e-2
 READOUT_WEIGHT_DECAY = 0.1
@@ -97,7 +107,7 @@ class LearningBench:
                 continue
             grasps = self.runs[0].groups[group]["interval"]["grasps"]
             lines += [
-                f"{title} ({grasps} per seed): success over all grasps (coverage of the learned rule)",
+                f"{title} ({grasps} per seed): success over all grasps (coverage of the blend rule, the default)",
                 "",
             ]
             header = (
@@ -113,8 +123,8 @@ class LearningBench:
                 cells = "".join(f"{100 * v:>11.1f}%" for v in values)
                 spread = f"{100 * float(np.mean(values)):.1f} ± {100 * float(np.std(values)):.1f}%"
                 lines.append(f"{policy:<22}{cells}{spread:>16}")
-            coverage = [run.groups[group]["interval"]["coverage"] for run in self.runs]
-            lines.append(f"{'(learned coverage)':<22}" + "".join(f"{100 * c:>11.1f}%" for c in coverage))
+            coverage = [run.groups[group][DEFAULT_RULE]["coverage"] for run in self.runs]
+            lines.append(f"{'(blend coverage)':<22}" + "".join(f"{100 * c:>11.1f}%" for c in coverage))
             lines.append("")
         return "\n".join(lines)
 

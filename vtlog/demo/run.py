@@ -22,7 +22,7 @@ from vtlog.errors import VtlogError
 from vtlog.models.checkpoint import read_checkpoint_config
 from vtlog.replay.engine import ReplayResult, replay_episodes
 from vtlog.replay.report import ReplaySummary, group_policy_scores, load_truth, write_report
-from vtlog.replay.rules import parse_thresholds
+from vtlog.replay.rules import DEFAULT_RULE, parse_thresholds
 from vtlog.runtime import torch_threads
 from vtlog.sim import SynthReport, synthesize
 from vtlog.sim.truth import prune_to_truth
@@ -113,7 +113,7 @@ def _replay(
     # Annotated copies only of the episodes the viewers show: a copy holds every frame again
     # (0.8 GB for the full demo's 93), and the report lists every decision without them.
     replay = replay_episodes(episodes, model=str(checkpoint), out_dir=replay_dir,
-                             thresholds=parse_thresholds(contract.DEFAULT_THRESHOLDS), rule="interval",
+                             thresholds=parse_thresholds(contract.DEFAULT_THRESHOLDS), rule=DEFAULT_RULE,
                              progress=progress, copies=episodes[:REPLAY_COPIES])  # fmt: skip
     summary = write_report(replay, replay_dir)
     result.plots.append(

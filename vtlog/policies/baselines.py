@@ -51,6 +51,21 @@ class Baselines:
     def fit_for(self, object_class: str | None) -> IntervalFit:
         return self.class_fits.get(object_class or "", self.fixed_fit)
 
+    def safe_probability_given(self, class_scores: Mapping[str, float], candidates: np.ndarray) -> np.ndarray:
+        """p(safe) at each candidate under the table, for a grasp whose class is only known as
+        probabilities (the object head's, read from the frames): each class's row weighted by
+        its probability, a class without a row counting as the single fixed threshold's fit."""
+        total = sum(class_scores.values())
+        if total <= 0:
+            return self.fixed_fit.safe_probability(candidates)
+        return np.asarray(
+            sum(
+                (score / total) * self.fit_for(name).safe_probability(candidates)
+                for name, score in class_scores.items()
+            ),
+            dtype=np.float64,
+        )
+
     def to_json(self) -> dict[str, Any]:
         return {
             "fixed_threshold": self.fixed_threshold,

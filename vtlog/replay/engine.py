@@ -43,13 +43,17 @@ from vtlog.models.checkpoint import CheckpointConfig, load_grasp_model
 from vtlog.models.errors import CheckpointError
 from vtlog.models.inference import InferenceModel, inference_model, rounding_is_calibrated
 from vtlog.models.precision import PRECISION_REQUESTS, Precision, choose_precision
+from vtlog.policies.baselines import Baselines
 from vtlog.replay.errors import ReplayError
 from vtlog.replay.rules import (
     DEFAULT_MARGIN,
+    DEFAULT_RULE,
+    FRAME_RULES,
     LEARNED_MARGIN,
     RULES,
     SAFE,
     Decision,
+    blended_rule,
     decide,
     learned_interval_rule,
     most_confident_safe,
@@ -137,7 +141,7 @@ class ReplaySettings:
     """How every episode of a run is replayed."""
 
     thresholds: np.ndarray
-    rule: str = "interval"
+    rule: str = DEFAULT_RULE
     margin: float | None = None  # None: each rule's default (DEFAULT_MARGIN, LEARNED_MARGIN)
     precision: Precision = "fp32"
     overwrite: bool = False
@@ -247,6 +251,9 @@ class Replayer:
         self.settings = settings
         self.device = device
         self.model, self.config = loaded or load_grasp_model(checkpoint, device)
+        learned = self.config.training.get("baselines")
+        self.baselines = Baselines.from_json(learned) if learned else None
+        """The checkpoint's fixed threshold and per-class table (None: trained before they were kept)."""
         self.fast: InferenceModel = inference_model(
             self.model, settings.precision, [inputs.embed_arguments(device) for inputs in calibration]
         )
@@ -282,25 +289,46 @@ class Replayer:
         return None if limits is None else [float(v) for v in limits[0]]
 
     def decide_all_rules(
-        self, fused: torch.Tensor, probabilities: np.ndarray, interval_limits: list[float] | None = None
-    ) -> dict[str, Decision]:
-        """Both rules' decisions. With the interval head the interval rule reads the predicted
-        interval; otherwise its centre is re-scored so it is never unsafe."""
+        self, fused: torch.Tensor, probabilities: np.ndarray, interval_limits: list[float] | None = None,
+        class_scores: Sequence[float] = (),
+    ) -> dict[str, Decision]:  # fmt: skip
+        """Every rule's decision. With the interval head the interval rule reads the predicted
+        interval; otherwise its centre is re-scored so it is never unsafe. The blend rule reads
+        the object head's `class_scores` (in `self.model.object_classes` order)."""
         thresholds, asked = self.settings.thresholds, self.settings.margin
         margin = DEFAULT_MARGIN if asked is None else asked
         decisions: dict[str, Decision] = {
-            rule: decide(rule, thresholds, probabilities, margin) for rule in RULES
+            rule: decide(rule, thresholds, probabilities, margin) for rule in FRAME_RULES
         }
         if interval_limits is not None:
             decisions["interval"] = learned_interval_rule(
                 thresholds, interval_limits[0], interval_limits[1],
                 lambda t: float(self._rescore(fused, t)[0, SAFE]), LEARNED_MARGIN if asked is None else asked,
             )  # fmt: skip
-            return decisions
-        interval = decisions["interval"]
-        if interval.threshold is not None and not safe_mask(self._rescore(fused, interval.threshold))[0]:
-            decisions["interval"] = most_confident_safe(thresholds, probabilities, interval)
+        else:
+            interval = decisions["interval"]
+            if interval.threshold is not None and not safe_mask(self._rescore(fused, interval.threshold))[0]:
+                decisions["interval"] = most_confident_safe(thresholds, probabilities, interval)
+        decisions["blend"] = self._blend(probabilities, class_scores, decisions["interval"])
         return decisions
+
+    def _blend(
+        self, probabilities: np.ndarray, class_scores: Sequence[float], interval: Decision
+    ) -> Decision:
+        if self.baselines is None or not class_scores:
+            return Decision(
+                interval.threshold, "blend",
+                "no object head or per-class table in this checkpoint: the interval rule's choice, "
+                + interval.reason,
+            )  # fmt: skip
+        scores = dict(zip(self.model.object_classes, class_scores, strict=True))
+        thresholds = np.asarray(self.settings.thresholds, dtype=np.float64)
+        named = max(scores, key=lambda name: scores[name])
+        return blended_rule(
+            thresholds, probabilities[:, SAFE], self.baselines.safe_probability_given(scores, thresholds),
+            LEARNED_MARGIN if self.settings.margin is None else self.settings.margin,
+            f"read as {named} {scores[named]:.2f}",
+        )  # fmt: skip
 
     def _object_class(self, fused: torch.Tensor) -> tuple[str | None, list[float]]:
         if self.model.object_head is None:
@@ -315,13 +343,13 @@ class Replayer:
         inputs = inputs_for_model(episode, self.config.spec)
         probabilities, fused, latency_ms = self.sweep(inputs)
         interval_limits = self.predicted_interval(fused)
-        decisions = self.decide_all_rules(fused, probabilities, interval_limits)
+        predicted_class, object_scores = self._object_class(fused)
+        decisions = self.decide_all_rules(fused, probabilities, interval_limits, object_scores)
         label = episode.grasp_label
         predicted_at_recorded = None
         if label is not None and label.force_threshold > 0:
             recorded = self._rescore(fused, label.force_threshold)
             predicted_at_recorded = contract.OUTCOMES[int(np.argmax(recorded))]
-        predicted_class, object_scores = self._object_class(fused)
         robot_threshold, robot_decided = _robot_decision(episode)
         replay = EpisodeReplay(
             episode=str(path),
@@ -440,7 +468,7 @@ def replay_episodes(
     checkpoint: str | None = None,
     out_dir: Path | None,
     thresholds: np.ndarray,
-    rule: str = "interval",
+    rule: str = DEFAULT_RULE,
     margin: float | None = None,
     device: str = "cpu",
     precision: str = "auto",

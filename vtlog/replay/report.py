@@ -185,6 +185,7 @@ def summarize(result: ReplayResult, truth: dict[str, SafeInterval]) -> ReplaySum
 
 
 POLICIES: dict[str, str] = {
+    "blend": "learned: model's p(safe) blended with the class table read from the frames",
     "interval": "learned: vtlog interval rule",
     "paper": "learned: paper rule (mean of safe candidates)",
     "fixed": "baseline: single fixed threshold (from training labels)",
@@ -221,6 +222,7 @@ def policy_scores(
     choices: dict[str, list[GraspChoice]] = {
         rule: [choice(r, r.decisions[rule], np.asarray(r.probabilities)[:, SAFE]) for r in scored]
         for rule in RULES
+        if all(rule in r.decisions for r in scored)  # a report from before a rule existed lacks it
     }
     if baselines is not None:
         choices["fixed"] = [
@@ -300,6 +302,7 @@ def group_policy_scores(
 
 
 SHORT_NAMES = {
+    "blend": "blend rule",
     "interval": "interval rule",
     "paper": "paper rule",
     "fixed": "fixed threshold",
@@ -360,7 +363,7 @@ def policy_table_lines(summary: ReplaySummary) -> list[str]:
 
 CSV_COLUMNS = ("episode_id", "object_class", "recorded_threshold", "recorded_outcome", "predicted_at_recorded",
                "outcome_correct", "rule", "chosen_threshold", "paper_threshold", "interval_threshold",
-               "predicted_object_class", "latency_ms", "true_low", "true_high", "chosen_outcome",
+               "blend_threshold", "predicted_object_class", "latency_ms", "true_low", "true_high", "chosen_outcome",
                "robot_threshold", "trigger_frame", "output", "predicted_low", "predicted_high",
                "fixed_baseline_threshold", "per_class_baseline_threshold")  # fmt: skip
 
@@ -381,6 +384,7 @@ def write_report(result: ReplayResult, out_dir: Path, truth_file: Path | None = 
             "recorded_outcome": r.recorded_outcome, "predicted_at_recorded": r.predicted_at_recorded,
             "outcome_correct": r.outcome_correct, "rule": result.rule, "chosen_threshold": chosen,
             "paper_threshold": r.decisions["paper"], "interval_threshold": r.decisions["interval"],
+            "blend_threshold": r.decisions.get("blend"),
             "predicted_object_class": r.predicted_object_class, "latency_ms": round(r.latency_ms, 3),
             "true_low": interval.low if interval else None, "true_high": interval.high if interval else None,
             "chosen_outcome": interval.outcome(chosen) if interval else None, "robot_threshold": r.robot_threshold,

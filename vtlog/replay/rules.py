@@ -16,6 +16,14 @@
   With the interval head (vtlog.models.heads) the model predicts the interval itself: the rule
   reads it directly, taking its centre (where p(safe) peaks), kept within the candidates'
   range, and declining when p(safe) there is below `margin`.
+- `blend` (the default): the model's p(safe) at each candidate averaged with the per-class
+  table's, the table read through the object head's class probabilities (from the frames, never
+  the recorded class), and the candidate where that mean peaks. The table is the checkpoint's,
+  fitted to its training labels (vtlog.policies.baselines). With a few dozen censored labels the
+  head's interval stays near the population's while the object head already names the class
+  (measured in docs/experiments.md: above the fixed threshold and level with or above the table
+  on the seen fruits at 48, 70 and 96 grasps, where the interval rule alone was not). It needs an
+  object head and the table; a checkpoint without them gets the interval rule's choice.
 """
 
 from __future__ import annotations
@@ -29,8 +37,11 @@ import numpy as np
 from vtlog.replay.errors import ReplayError
 
 SAFE = 1
-Rule = Literal["paper", "interval"]
-RULES: tuple[Rule, ...] = ("paper", "interval")
+Rule = Literal["paper", "interval", "blend"]
+RULES: tuple[Rule, ...] = ("paper", "interval", "blend")
+FRAME_RULES: tuple[Rule, ...] = ("paper", "interval")
+"""The rules that need nothing but the per-candidate probabilities (`decide`)."""
+DEFAULT_RULE: Rule = "blend"
 DEFAULT_MARGIN = 0.5
 """The interval rule on per-candidate probabilities (the paper's head) declines a safe run
 whose mean p(safe) is below this."""
@@ -171,6 +182,24 @@ def learned_interval_rule(
     return Decision(centre, "interval", f"centre of the {predicted} (p(safe) {confidence:.2f})")
 
 
+def blended_rule(
+    thresholds: np.ndarray, model_safe: np.ndarray, table_safe: np.ndarray, margin: float = LEARNED_MARGIN,
+    table_note: str = "",
+) -> Decision:  # fmt: skip
+    """The blend rule: the candidate where the mean of the model's and the table's p(safe) peaks
+    (the first of ties: the gentler grasp); declined when that mean is below `margin`.
+    `table_note` says which class the table was read as, for the reason."""
+    blended = (np.asarray(model_safe, dtype=np.float64) + np.asarray(table_safe, dtype=np.float64)) / 2
+    best = int(np.argmax(blended))
+    figures = (
+        f"mean p(safe) {blended[best]:.2f} (model {float(model_safe[best]):.2f}, table "
+        f"{float(table_safe[best]):.2f}{'; ' + table_note if table_note else ''})"
+    )
+    if blended[best] < margin:
+        return Decision(None, "blend", f"best {figures} < margin {margin:g} at {thresholds[best]:g}")
+    return Decision(float(thresholds[best]), "blend", f"highest {figures}")
+
+
 def most_confident_safe(thresholds: np.ndarray, probabilities: np.ndarray, decision: Decision) -> Decision:
     """The fallback when a rule's value re-scores as unsafe: the candidate of its run that is
     itself predicted safe with the highest p(safe); no decision when the run has none."""
@@ -190,7 +219,12 @@ def most_confident_safe(thresholds: np.ndarray, probabilities: np.ndarray, decis
 def decide(
     rule: str, thresholds: np.ndarray, probabilities: np.ndarray, margin: float = DEFAULT_MARGIN
 ) -> Decision:
-    """Apply a rule by name."""
+    """Apply a rule of `FRAME_RULES` by name (the blend rule also needs the class table:
+    `vtlog.replay.engine.Replayer` makes it)."""
+    if rule == "blend":
+        raise ReplayError(
+            "the blend rule needs the object head's class probabilities and the per-class table"
+        )
     if rule == "paper":
         return paper_rule(thresholds, probabilities)
     if rule == "interval":
