@@ -9,9 +9,11 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from vtlog.episode import contract
 from vtlog.policies.baselines import LabelledGrasp, learn_baselines
+from vtlog.policies.scoring import GraspChoice, expected_calibration_error
 from vtlog.replay.engine import EpisodeReplay, ReplayResult
 from vtlog.replay.report import POLICIES, policy_summary_line, write_report
 
@@ -105,3 +107,25 @@ def test_a_report_from_before_the_blend_rule_is_scored_on_the_rules_it_has(tmp_p
         del replay.decisions["blend"]
     summary = write_report(result, tmp_path / "out")
     assert set(summary.overall["policies"]) == {"interval", "paper", "hindsight_fixed", "hindsight_per_class"}
+
+
+def test_the_blend_rule_is_calibrated_on_its_own_blended_probability(tmp_path: Path) -> None:
+    """With the class probabilities known, the blend's ECE is that of the mean of the model's and
+    the table's p(safe), not the model's alone (which is the truth itself here: ECE 0)."""
+    labels = [LabelledGrasp("plum", t, 0 if t < 6 else 2 if t > 7.5 else 1) for t in np.arange(4, 12, 0.5)]
+    baselines = learn_baselines(labels, np.asarray(CANDIDATES))
+    result = replay_of(tmp_path, baselines.to_json())
+    result.object_classes = ["apple", "plum"]
+    for replay in result.episodes:
+        replay.object_class_scores = [0.0, 1.0]
+    policies = write_report(result, tmp_path / "out").overall["policies"]
+    assert policies["interval"]["ece"] == 0.0
+    plum = baselines.fit_for("plum").safe_probability(np.asarray(CANDIDATES))
+    expected = expected_calibration_error(
+        [
+            GraspChoice(r.decisions["blend"], *truth, list((np.asarray(r.probabilities)[:, 1] + plum) / 2))
+            for r, (_, truth, *_) in zip(result.episodes, GRASPS, strict=True)
+        ],
+        CANDIDATES,
+    )
+    assert policies["blend"]["ece"] == pytest.approx(expected) and expected > 0.0

@@ -134,6 +134,8 @@ class ReplayResult:
     baselines: dict[str, Any] | None = None
     """The fixed-threshold baselines learned from the checkpoint's training labels
     (vtlog.policies.baselines; None for a checkpoint trained before they were recorded)."""
+    object_classes: list[str] = field(default_factory=list)
+    """The object head's classes, in the order of every episode's `object_class_scores`."""
 
 
 @dataclass(frozen=True)
@@ -525,6 +527,7 @@ def replay_episodes(
         precision_reason=choice.reason,
         head=loaded[1].spec.head,
         baselines=loaded[1].training.get("baselines"),
+        object_classes=list(loaded[0].object_classes),
     )
 
 

@@ -21,7 +21,7 @@ from vtlog.episode import contract
 from vtlog.policies.baselines import Baselines
 from vtlog.policies.scoring import GraspChoice, PolicyScore, score_policy
 from vtlog.replay.engine import EpisodeReplay, ReplayResult, result_to_json
-from vtlog.replay.rules import RULES, SAFE
+from vtlog.replay.rules import RULES, SAFE, blended_safe_probability
 
 # Two decisions agree when they are within half a candidate step (1 px grid).
 AGREEMENT_TOLERANCE_PX = 0.5
@@ -220,7 +220,9 @@ def policy_scores(
         return GraspChoice(chosen, interval.low, interval.high, None if safe is None else list(safe))
 
     choices: dict[str, list[GraspChoice]] = {
-        rule: [choice(r, r.decisions[rule], np.asarray(r.probabilities)[:, SAFE]) for r in scored]
+        rule: [
+            choice(r, r.decisions[rule], _rule_safe_probability(rule, r, result, baselines)) for r in scored
+        ]
         for rule in RULES
         if all(rule in r.decisions for r in scored)  # a report from before a rule existed lacks it
     }
@@ -238,6 +240,19 @@ def policy_scores(
         choice(r, hindsight_tables.get(r.object_class or "unknown")) for r in scored
     ]
     return {name: score_policy(choices[name], result.thresholds) for name in POLICIES if name in choices}
+
+
+def _rule_safe_probability(
+    rule: str, replay: EpisodeReplay, result: ReplayResult, baselines: Baselines | None
+) -> np.ndarray:
+    """The p(safe) at each candidate a rule decided on, for its calibration: the model's; for the
+    blend rule, its mean with the table's under the episode's class probabilities (where known)."""
+    model_safe = np.asarray(replay.probabilities)[:, SAFE]
+    if rule != "blend" or baselines is None or not replay.object_class_scores or not result.object_classes:
+        return model_safe
+    scores = dict(zip(result.object_classes, replay.object_class_scores, strict=True))
+    table_safe = baselines.safe_probability_given(scores, np.asarray(result.thresholds, dtype=np.float64))
+    return blended_safe_probability(model_safe, table_safe)
 
 
 def _agree(robot: float | None, replayed: float | None) -> bool:

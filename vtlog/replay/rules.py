@@ -182,6 +182,11 @@ def learned_interval_rule(
     return Decision(centre, "interval", f"centre of the {predicted} (p(safe) {confidence:.2f})")
 
 
+def blended_safe_probability(model_safe: np.ndarray, table_safe: np.ndarray) -> np.ndarray:
+    """The blend rule's p(safe) at each candidate: the mean of the model's and the table's."""
+    return (np.asarray(model_safe, dtype=np.float64) + np.asarray(table_safe, dtype=np.float64)) / 2
+
+
 def blended_rule(
     thresholds: np.ndarray, model_safe: np.ndarray, table_safe: np.ndarray, margin: float = LEARNED_MARGIN,
     table_note: str = "",
@@ -189,7 +194,7 @@ def blended_rule(
     """The blend rule: the candidate where the mean of the model's and the table's p(safe) peaks
     (the first of ties: the gentler grasp); declined when that mean is below `margin`.
     `table_note` says which class the table was read as, for the reason."""
-    blended = (np.asarray(model_safe, dtype=np.float64) + np.asarray(table_safe, dtype=np.float64)) / 2
+    blended = blended_safe_probability(model_safe, table_safe)
     best = int(np.argmax(blended))
     figures = (
         f"mean p(safe) {blended[best]:.2f} (model {float(model_safe[best]):.2f}, table "
