@@ -27,6 +27,8 @@ from __future__ import annotations
 import json
 import math
 from bisect import bisect_left
+from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -126,16 +128,18 @@ def bag_root(src: Path) -> Path:
 def episode_stems(bags: list[Path], root: Path) -> dict[Path, str]:
     """The name each bag's episodes start with: its own name where no other bag below the root
     has the same one; else its path below the root (labs keep a `recording/` or `rosbag2/` per
-    session folder, and two sessions must not claim the same episode files)."""
-    counts: dict[str, int] = {}
-    for bag in bags:
-        counts[safe_name(bag.stem)] = counts.get(safe_name(bag.stem), 0) + 1
-    return {
-        bag: safe_name(bag.stem)
-        if counts[safe_name(bag.stem)] == 1
-        else safe_name("_".join((*bag.relative_to(root).parent.parts, bag.stem)))
-        for bag in bags
-    }
+    session folder, and two sessions must not claim the same episode files), and where a ROS 1
+    `run.bag` sits beside a ROS 2 `run/`, its format as well."""
+
+    def unique(names: dict[Path, str], longer: Callable[[Path], str]) -> dict[Path, str]:
+        counts = Counter(names.values())
+        return {bag: name if counts[name] == 1 else longer(bag) for bag, name in names.items()}
+
+    by_path = unique(
+        {bag: safe_name(bag.stem) for bag in bags},
+        lambda bag: safe_name("_".join((*bag.relative_to(root).parent.parts, bag.stem))),
+    )
+    return unique(by_path, lambda bag: f"{by_path[bag]}_{'ros1' if bag.is_file() else 'ros2'}")
 
 
 def _bag_format(bag: Path) -> str:

@@ -88,11 +88,19 @@ def test_bags_of_the_same_name_in_session_folders_all_convert(tmp_path: Path) ->
         (root / session).mkdir(parents=True)
         make_bag(root / session / "recording", storage="sqlite3", grasps=1)
     make_bag(root / "kiwi.bag", storage="ros1", grasps=1)
+    make_bag(root / "run.bag", storage="ros1", grasps=1)  # a ROS 1 and a ROS 2 bag of one name
+    make_bag(root / "run", storage="sqlite3", grasps=1)
     summary = convert_sources([root], tmp_path / "out", jobs=1, progress=False)
     assert summary.ok, summary.failed
     names = sorted(p.stem for p in (tmp_path / "out").rglob("*.mcap"))
-    assert names == ["kiwi_000", "monday_recording_000", "tuesday_recording_000"]
+    assert names == [
+        "kiwi_000",
+        "monday_recording_000",
+        "run_ros1_000",
+        "run_ros2_000",
+        "tuesday_recording_000",
+    ]
     sources = {
         Episode.open(p).metadata["vtlog.episode"]["source"] for p in (tmp_path / "out").rglob("*.mcap")
     }
-    assert sources == {"kiwi.bag", "monday/recording", "tuesday/recording"}
+    assert sources == {"kiwi.bag", "monday/recording", "run", "run.bag", "tuesday/recording"}
