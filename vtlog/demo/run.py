@@ -111,7 +111,7 @@ def _replay(
     replay_dir = result.out_dir / "replay"
     episodes = [*held_out, *others]
     # Annotated copies only of the episodes the viewers show: a copy holds every frame again
-    # (0.8 GB for the full demo's 93), and the report lists every decision without them.
+    # (~21 MB a fruit episode), and the report lists every decision without them.
     replay = replay_episodes(episodes, model=str(checkpoint), out_dir=replay_dir,
                              thresholds=parse_thresholds(contract.DEFAULT_THRESHOLDS), rule=DEFAULT_RULE,
                              progress=progress, copies=episodes[:REPLAY_COPIES])  # fmt: skip

@@ -99,18 +99,11 @@ FRAME_IDS = {
 }
 
 
-def check_storage(storage: str) -> str:
-    """Validate the ROS 2 storage name."""
-    if storage not in STORAGES:
-        raise SimulatorError(f"unknown ROS 2 storage {storage!r}; choose one of {', '.join(STORAGES)}")
-    return storage
-
-
-def check_bag_format(bag_format: str) -> str:
-    """Validate which bags to write."""
-    if bag_format not in BAG_FORMATS:
-        raise SimulatorError(f"unknown bag format {bag_format!r}; choose one of {', '.join(BAG_FORMATS)}")
-    return bag_format
+def _checked(what: str, value: str, choices: Sequence[str]) -> str:
+    """`value` if it is one of `choices`, else SimulatorError naming `what` and the choices."""
+    if value not in choices:
+        raise SimulatorError(f"unknown {what} {value!r}; choose one of {', '.join(choices)}")
+    return value
 
 
 @dataclass(frozen=True)
@@ -140,8 +133,8 @@ def plan(
     classes: list[str], episodes: int, seed: int, options: WriterOptions = DEFAULT_OPTIONS
 ) -> list[RecordingJob]:
     """Recordings of up to three grasps; classes cycle over the global grasp index."""
-    storage = check_storage(options.storage)
-    bag_format = check_bag_format(options.bag_format)
+    storage = _checked("ROS 2 storage", options.storage, STORAGES)
+    bag_format = _checked("bag format", options.bag_format, BAG_FORMATS)
     jobs = []
     for r in range(math.ceil(episodes / GRASPS_PER_RECORDING)):
         indices = range(r * GRASPS_PER_RECORDING, min((r + 1) * GRASPS_PER_RECORDING, episodes))
