@@ -26,16 +26,13 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
-import torch.nn.functional as F  # noqa: N812
 
 from vtlog.demo.plan import SEEN, UNSEEN, seen_and_unseen
 from vtlog.episode import find_episode_files
 from vtlog.episode.contract import DEFAULT_THRESHOLDS, OUTCOMES
 from vtlog.episode.conversion import ConvertSources
 from vtlog.models.checkpoint import read_checkpoint_config
-from vtlog.models.heads import IntervalOutcomeHead
-from vtlog.policies.interval_fit import fit_interval
+from vtlog.policies.feature_readout import FeatureReadout, fit_feature_readout
 from vtlog.policies.scoring import GraspChoice, score_policy
 from vtlog.replay.engine import EpisodeReplay, ReplayResult, replay_episodes
 from vtlog.replay.report import group_policy_scores, load_truth, truth_records
@@ -55,12 +52,6 @@ SHOWN = (
     "hindsight_fixed",
     "hindsight_per_class",
 )
-READOUT_STEPS = 300
-READOUT_LR = 1e-2
-READOUT_WEIGHT_DECAY = 0.1
-"""Strong weight decay and a short fit: with a few dozen censored labels an unregularised
-readout fits noise and does worse than the fixed threshold it starts from (measured: 42% vs
-55% held-out success with 36 labels; 59% regularised; 82% with 150 labels)."""
 
 
 @dataclass(frozen=True)
@@ -107,7 +98,7 @@ class LearningBench:
                 continue
             grasps = self.runs[0].groups[group]["interval"]["grasps"]
             lines += [
-                f"{title} ({grasps} per seed): success over all grasps (coverage of the blend rule, the default)",
+                f"{title} ({grasps} per seed): success over all grasps (coverage of the {DEFAULT_RULE} rule, the default)",
                 "",
             ]
             header = (
@@ -124,7 +115,9 @@ class LearningBench:
                 spread = f"{100 * float(np.mean(values)):.1f} ± {100 * float(np.std(values)):.1f}%"
                 lines.append(f"{policy:<22}{cells}{spread:>16}")
             coverage = [run.groups[group][DEFAULT_RULE]["coverage"] for run in self.runs]
-            lines.append(f"{'(blend coverage)':<22}" + "".join(f"{100 * c:>11.1f}%" for c in coverage))
+            lines.append(
+                f"{'(' + DEFAULT_RULE + ' coverage)':<22}" + "".join(f"{100 * c:>11.1f}%" for c in coverage)
+            )
             lines.append("")
         return "\n".join(lines)
 
@@ -228,23 +221,23 @@ def truth_features(record: dict[str, Any]) -> list[float]:
     ]
 
 
+TRUTH_FEATURES = (*(f"is_{name}" for name in SEEN), "log_stiffness", "log_mass", "friction", "log_size",
+                  "ripeness", "log_bruise_depth")  # fmt: skip
+
+
 @dataclass
 class TruthReadout:
-    """The interval head on the true parameters (standardised), trained on training labels."""
+    """The interval readout on the true parameters, trained on training labels."""
 
-    head: IntervalOutcomeHead
-    mean: torch.Tensor
-    scale: torch.Tensor
+    readout: FeatureReadout
 
     def choose(self, record: dict[str, Any], candidates: np.ndarray) -> float | None:
         """The interval rule on the readout's interval for one instance's true parameters."""
-        with torch.no_grad():
-            fused = self.head.fuse([(torch.tensor([truth_features(record)]) - self.mean) / self.scale])
-            lower, upper, _ = (float(v) for v in self.head.interval(fused)[0])
+        features = truth_features(record)
+        lower, upper, _ = self.readout.interval(features)
 
         def safe_at(threshold: float) -> float:
-            with torch.no_grad():
-                return float(self.head.score(fused, torch.tensor([threshold]))[0, 0, 1].exp())
+            return float(self.readout.safe_probability(features, np.array([threshold]))[0])
 
         return learned_interval_rule(candidates, lower, upper, safe_at).threshold
 
@@ -255,20 +248,11 @@ def _fit_truth_readout(training: list[EpisodeReplay], records: dict[str, dict[st
         for r in training
         if r.episode in records and r.recorded_outcome in OUTCOMES and r.recorded_threshold
     ]
-    features = torch.tensor([truth_features(records[r.episode]) for r in labelled])
-    mean, scale = features.mean(0), features.std(0).clamp(min=1e-3)
-    thresholds = torch.tensor([[float(r.recorded_threshold or 0.0)] for r in labelled])
-    outcomes = torch.tensor([OUTCOMES.index(str(r.recorded_outcome)) for r in labelled])
-    torch.manual_seed(0)
-    head = IntervalOutcomeHead(1, features.shape[1], fused_dim=16, hidden=16)
-    baseline = fit_interval([float(t) for t in thresholds[:, 0]], outcomes.tolist())
-    head.start_at(baseline.lower, baseline.upper, baseline.sharpness)  # from the fixed baseline's interval
-    optimiser = torch.optim.Adam(head.parameters(), lr=READOUT_LR, weight_decay=READOUT_WEIGHT_DECAY)
-    inputs = (features - mean) / scale
-    for _ in range(READOUT_STEPS):
-        optimiser.zero_grad()
-        log_p = head.score(head.fuse([inputs]), thresholds)[:, 0]
-        loss = F.nll_loss(log_p, outcomes)
-        loss.backward()  # type: ignore[no-untyped-call]
-        optimiser.step()
-    return TruthReadout(head.eval(), mean, scale)
+    return TruthReadout(
+        fit_feature_readout(
+            [truth_features(records[r.episode]) for r in labelled],
+            [float(r.recorded_threshold or 0.0) for r in labelled],
+            [OUTCOMES.index(str(r.recorded_outcome)) for r in labelled],
+            TRUTH_FEATURES,
+        )
+    )
