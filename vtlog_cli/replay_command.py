@@ -50,8 +50,8 @@ from vtlog_cli.executor_options import executor_choice, executor_options
     "--margin",
     type=click.FloatRange(0.0, 1.0),
     default=None,
-    help=f"interval and blend rules: no decision when p(safe) is below this (at the interval head's "
-    f"centre, or the blend's best candidate [{LEARNED_MARGIN}]; the paper head's safe run's mean "
+    help=f"interval, blend and tactile rules: no decision when p(safe) is below this (at the interval head's "
+    f"centre, or the blend's or the tactile readout's best candidate [{LEARNED_MARGIN}]; the paper head's safe run's mean "
     f"[{DEFAULT_MARGIN}]).",
 )
 @click.option("--device", type=click.Choice(["cpu", "cuda"]), default="cpu", show_default=True)

@@ -7,6 +7,7 @@ from pathlib import Path
 import click
 
 from vtlog.errors import VtlogError
+from vtlog.replay.rules import RULES
 
 
 @click.command()
@@ -120,7 +121,7 @@ def plot() -> None:
 )
 @click.option(
     "--rule",
-    type=click.Choice(["paper", "interval", "blend"]),
+    type=click.Choice(RULES),
     help="Which rule's choices to count (default: the rule the run wrote).",
 )
 def plot_thresholds(replay_out: Path, output: Path | None, rule: str | None) -> None:

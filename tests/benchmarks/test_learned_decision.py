@@ -3,10 +3,11 @@ the default head (interval, with the auxiliary object-class loss) trained on 36 
 of five fruits, scored on the 12 held-out ones, against the fixed threshold and the per-class
 table learned from the same 36 training labels. One thread, so the figures are exact.
 
-Measured (vtlog bench learn --seeds 1 --threads 1, 2-core AMD EPYC, AVX2): the blend rule (the
-default decision) 9 of 12, the interval rule alone 8, the per-class table 7, the fixed threshold
-6; on the 8 kiwi grasps blend 4, fixed 3. The asserts leave one grasp of room for another CPU's
-float rounding; the spread over seeds is in docs/experiments.md."""
+Measured (vtlog bench learn --seeds 1 --threads 1, 2-core AMD EPYC, AVX2): the tactile rule (the
+default decision: the readout of the pinch's GelSight contact patch, fitted to the same training
+labels) 10 of 12, the blend rule 9, the interval rule alone 8, the per-class table 7, the fixed
+threshold 6; on the 8 kiwi grasps tactile 8, blend 4, fixed 3. The asserts leave one grasp of
+room for another CPU's float rounding; the spread over seeds is in docs/experiments.md."""
 
 from __future__ import annotations
 
@@ -16,6 +17,7 @@ import pytest
 
 from converters.pipeline import convert_all
 from vtlog.benchmarks.learning import LearnSettings, run_learning_bench
+from vtlog.replay.rules import DEFAULT_RULE
 
 pytestmark = pytest.mark.slow
 
@@ -35,10 +37,18 @@ def test_the_default_head_beats_the_fixed_threshold_on_held_out_grasps(tmp_path:
     blend, interval, fixed, table = (
         held_out[name]["success"] for name in ("blend", "interval", "fixed", "per_class")
     )
-    print(f"seed {SEED}: blend {blend:.3f}, interval {interval:.3f}, fixed {fixed:.3f}, table {table:.3f}")
-    assert held_out["blend"]["grasps"] == 12
+    tactile = held_out["tactile"]["success"]
+    unseen = bench.runs[0].groups["unseen"]
+    print(
+        f"seed {SEED}: tactile {tactile:.3f}, blend {blend:.3f}, interval {interval:.3f}, fixed {fixed:.3f}, "
+        f"table {table:.3f}; kiwi tactile {unseen['tactile']['success']:.3f}, blend {unseen['blend']['success']:.3f}, "
+        f"fixed {unseen['fixed']['success']:.3f}"
+    )
+    assert held_out["blend"]["grasps"] == 12 and DEFAULT_RULE == "tactile"
+    assert tactile >= fixed + 3 / 12  # measured: four held-out grasps more than the fixed threshold
+    assert tactile >= table + 2 / 12  # measured: three more than the per-class table
+    assert unseen["tactile"]["success"] >= unseen["fixed"]["success"] + 4 / 8  # measured: 8 against 3 of 8
     assert blend >= fixed + 2 / 12  # measured: three held-out grasps more than the fixed threshold
     assert blend >= table + 1 / 12  # measured: two more than the per-class table
     assert interval >= fixed + 1 / 12  # the model alone, without the table: measured two more
-    unseen = bench.runs[0].groups["unseen"]
     assert unseen["blend"]["success"] >= unseen["fixed"]["success"]  # measured: 4 against 3 of 8

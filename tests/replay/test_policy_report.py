@@ -18,12 +18,12 @@ from vtlog.replay.engine import EpisodeReplay, ReplayResult
 from vtlog.replay.report import POLICIES, policy_summary_line, write_report
 
 CANDIDATES = [float(t) for t in range(4, 17)]
-# (class, true interval, interval-rule choice, paper-rule choice, blend-rule choice)
+# (class, true interval, interval-rule choice, paper-rule choice, blend-rule choice, tactile-rule choice)
 GRASPS = [
-    ("plum", (5.0, 7.5), 6.0, 6.0, 6.0),
-    ("plum", (6.0, 8.0), 7.0, 9.0, 8.5),  # the blend rule damaged this one
-    ("apple", (9.0, 13.0), 11.0, 8.0, 11.0),
-    ("apple", (10.0, 14.0), None, 12.0, 12.0),  # the interval rule declined this one
+    ("plum", (5.0, 7.5), 6.0, 6.0, 6.0, 6.0),
+    ("plum", (6.0, 8.0), 7.0, 9.0, 8.5, 7.5),  # the blend rule damaged this one
+    ("apple", (9.0, 13.0), 11.0, 8.0, 11.0, 10.0),
+    ("apple", (10.0, 14.0), None, 12.0, 12.0, 13.0),  # the interval rule declined this one
 ]
 
 
@@ -31,7 +31,7 @@ def replay_of(tmp_path: Path, baselines: dict[str, object] | None) -> ReplayResu
     source = tmp_path / "source"
     source.mkdir(exist_ok=True)
     records, episodes = {}, []
-    for index, (name, interval, chosen, paper, blend) in enumerate(GRASPS):
+    for index, (name, interval, chosen, paper, blend, tactile) in enumerate(GRASPS):
         key = f"{name}/sample_{index:04d}"
         records[key] = {"class": name, "safe_interval": list(interval)}
         safe = [1.0 if interval[0] <= t <= interval[1] else 0.0 for t in CANDIDATES]
@@ -40,7 +40,8 @@ def replay_of(tmp_path: Path, baselines: dict[str, object] | None) -> ReplayResu
                 episode=str(tmp_path / f"{index}.mcap"), episode_id=f"e{index}", output=None, object_class=name,
                 recorded_threshold=8.0, recorded_outcome="safe", predicted_at_recorded="safe",
                 thresholds=CANDIDATES, probabilities=[[(1 - p) / 2, p, (1 - p) / 2] for p in safe],
-                decisions={"interval": chosen, "paper": paper, "blend": blend}, decision_reasons={}, rule="interval",
+                decisions={"interval": chosen, "paper": paper, "blend": blend, "tactile": tactile}, decision_reasons={},
+                rule="interval",
                 predicted_object_class=None, object_class_scores=[], latency_ms=1.0, source=key,
                 source_root=str(source), predicted_interval=[interval[0], interval[1], 0.3],
             )
@@ -78,7 +79,7 @@ def test_every_policy_side_by_side_and_declining_counts_as_a_grasp_not_made(tmp_
     for label in POLICIES.values():
         assert label in report
     assert (
-        "success over all grasps: blend rule 75.0%, interval rule 75.0% (1 declined)"
+        "success over all grasps: tactile rule 100.0%, blend rule 75.0%, interval rule 75.0% (1 declined)"
         in policy_summary_line(policies)
     )
     rows = (tmp_path / "out" / "decisions.csv").read_text().splitlines()
@@ -92,6 +93,7 @@ def test_a_checkpoint_without_baselines_is_scored_on_the_learned_rules_and_the_c
 ) -> None:
     summary = write_report(replay_of(tmp_path, None), tmp_path / "out")
     assert set(summary.overall["policies"]) == {
+        "tactile",
         "blend",
         "interval",
         "paper",
@@ -104,7 +106,7 @@ def test_a_checkpoint_without_baselines_is_scored_on_the_learned_rules_and_the_c
 def test_a_report_from_before_the_blend_rule_is_scored_on_the_rules_it_has(tmp_path: Path) -> None:
     result = replay_of(tmp_path, None)
     for replay in result.episodes:
-        del replay.decisions["blend"]
+        del replay.decisions["blend"], replay.decisions["tactile"]
     summary = write_report(result, tmp_path / "out")
     assert set(summary.overall["policies"]) == {"interval", "paper", "hindsight_fixed", "hindsight_per_class"}
 

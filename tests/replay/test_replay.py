@@ -78,10 +78,12 @@ def test_replay_writes_valid_annotated_copies_and_leaves_inputs_alone(
         [decision] = copy.decisions()
         assert list(decision.candidate_thresholds) == CANDIDATES.tolist()
         assert len(decision.scores) == 13
-        assert decision.rule == "blend" and decision.model == "vivit"
-        assert decision.decided == (replay.decisions["blend"] is not None)
-        # This checkpoint has no per-class table: the blend rule falls back to the interval rule's choice.
-        assert replay.decisions["blend"] == replay.decisions["interval"]
+        assert decision.rule == "tactile" and decision.model == "vivit"  # the default rule
+        assert decision.decided == (replay.decisions["tactile"] is not None)
+        # This checkpoint has no tactile readout and no per-class table: the tactile rule takes the
+        # blend rule's choice, which takes the interval rule's.
+        assert replay.decisions["tactile"] == replay.decisions["blend"] == replay.decisions["interval"]
+        assert replay.decision_reasons["tactile"].startswith("no tactile readout in this checkpoint")
         assert replay.decision_reasons["blend"].startswith("no object head or per-class table")
         assert decision.predicted_object_class in OBJECTS and len(decision.object_class_scores) == 5
         assert [f.data for f in copy.frames("gelsight")] == [f.data for f in original.frames("gelsight")]

@@ -17,6 +17,7 @@ from vtlog.errors import VtlogError
 from vtlog.models import build_grasp_model, checkpoint_config, save_checkpoint
 from vtlog.replay.engine import replay_episodes
 from vtlog.replay.report import write_report
+from vtlog.replay.rules import DEFAULT_RULE, RULES
 from vtlog.viz.threshold_histogram import load_chosen_thresholds
 from vtlog_cli.main import cli
 
@@ -65,10 +66,10 @@ def _expected(out: Path, rule: str) -> dict[str, list[float | None]]:
 
 def test_report_json_gives_the_chosen_thresholds_per_class(replay_out: Path) -> None:
     chosen = load_chosen_thresholds(replay_out)
-    assert chosen.rule == "blend" and chosen.model == "vivit"  # the rule the run wrote: the default
+    assert chosen.rule == DEFAULT_RULE == "tactile" and chosen.model == "vivit"  # the rule the run wrote
     assert chosen.candidates == CANDIDATES.tolist()
     assert {k: sorted(v, key=str) for k, v in chosen.by_class.items()} == {
-        k: sorted(v, key=str) for k, v in _expected(replay_out, "blend").items()
+        k: sorted(v, key=str) for k, v in _expected(replay_out, "tactile").items()
     }
     assert sorted(chosen.by_class) == OBJECTS and len(chosen.by_class["apple"]) == 2
     counts, declined = chosen.counts("apple")
@@ -78,7 +79,7 @@ def test_report_json_gives_the_chosen_thresholds_per_class(replay_out: Path) -> 
 def test_csv_and_json_agree_for_every_rule(replay_out: Path, tmp_path: Path) -> None:
     csv_only = tmp_path / "decisions.csv"
     csv_only.write_bytes((replay_out / "decisions.csv").read_bytes())
-    for rule in ("paper", "interval", "blend"):
+    for rule in RULES:
         from_json = load_chosen_thresholds(replay_out, rule)
         from_csv = load_chosen_thresholds(csv_only, rule)
         assert from_csv.rule == rule

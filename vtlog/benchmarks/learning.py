@@ -4,8 +4,9 @@ For each seed, on a fixed simulated split: simulate grasps of the seen fruits an
 one, convert them, train a model (the interval head by default) on three quarters of the seen
 grasps, replay every grasp, and score on the held-out seen grasps and on the unseen fruit:
 
-- the learned decisions: the blend rule (the default: the model blended with the class table it
-  reads from the frames), the interval rule reading the model alone, and the paper's rule;
+- the learned decisions: the tactile rule (the default: the interval read from the pinch's GelSight
+  contact patch, fitted to the training labels), the blend rule (the model blended with the class table
+  it reads from the frames), the interval rule reading the model alone, and the paper's rule;
 - the baselines learned from the same training labels: one fixed threshold, a per-class table;
 - a readout of the simulator's TRUE latent parameters (stiffness, mass, friction, size,
   ripeness, bruise depth, class), trained with the same censored likelihood on the same
@@ -43,6 +44,7 @@ from vtlog.training.train import TrainConfig, train
 
 GROUPS = {"held_out_seen": "held-out grasps of the seen fruits", "unseen": f"grasps of the unseen {UNSEEN}"}
 SHOWN = (
+    "tactile",
     "blend",
     "interval",
     "paper",

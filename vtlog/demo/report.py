@@ -49,10 +49,11 @@ def report_markdown(result: DemoResult, plan: DemoPlan, quick: bool) -> str:
             "Scored against the simulator's truth: a grasp succeeds when the chosen threshold lies in the object's "
             "true safe interval. Success is over every grasp (a declined grasp is a grasp not made); coverage = grasps "
             "made / grasps; distance = how far (px) chosen thresholds lie outside the true interval; ECE = calibration "
-            "error of p(safe) (the blend rule's own: its mean of the model's and the table's). The baselines are learned from the same "
-            "training labels as the model; the ceilings are chosen with hindsight on the grasps scored. The blend "
-            "rule (the decision this demo writes) averages the model's p(safe) with the per-class table's, read "
-            "through the class the object head sees in the frames.",
+            "error of p(safe) (each rule's own). The baselines are learned from the same training labels as the model; "
+            "the ceilings are chosen with hindsight on the grasps scored. The tactile rule (the decision this demo "
+            "writes) reads the interval fitted to the training labels as a function of the largest GelSight contact "
+            "patch of the pinch (it grows with the object's stiffness and size); the blend rule averages the model's p(safe) with "
+            "the per-class table's, read through the class the object head sees in the frames.",
             "",
         ]
         for group, title in (

@@ -1,9 +1,12 @@
 """An interval readout: the interval head on a few measured numbers per grasp, fitted to
-censored outcome labels (the benchmark's truth readout: the simulator's latent parameters, a
-ceiling). With a few dozen labels an unregularised fit chases noise, so the fit is short and
-strongly regularised, and it starts at the interval every training label supports together (the
-single fixed threshold's), so the features only have to say how a grasp differs from the
-population.
+censored outcome labels.
+
+The same fit serves two readouts: the tactile readout (`vtlog.policies.tactile`: the contact
+patch the GelSight shows during the pinch), which the decision rule `tactile`
+reads, and the benchmark's truth readout (the simulator's latent parameters, a ceiling). With
+a few dozen labels an unregularised fit chases noise, so the fit is short and strongly
+regularised, and it starts at the interval every training label supports together (the single
+fixed threshold's), so the features only have to say how a grasp differs from the population.
 """
 
 from __future__ import annotations

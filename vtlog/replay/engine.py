@@ -44,6 +44,8 @@ from vtlog.models.errors import CheckpointError
 from vtlog.models.inference import InferenceModel, inference_model, rounding_is_calibrated
 from vtlog.models.precision import PRECISION_REQUESTS, Precision, choose_precision
 from vtlog.policies.baselines import Baselines
+from vtlog.policies.feature_readout import FeatureReadout
+from vtlog.policies.tactile import tactile_features
 from vtlog.replay.errors import ReplayError
 from vtlog.replay.rules import (
     DEFAULT_MARGIN,
@@ -58,6 +60,7 @@ from vtlog.replay.rules import (
     learned_interval_rule,
     most_confident_safe,
     safe_mask,
+    tactile_rule,
     trigger_frame,
 )
 from vtlog.runtime import decision_threads, die_with_parent, torch_threads, tune_allocator
@@ -94,6 +97,10 @@ class EpisodeReplay:
     source_root: str = ""
     predicted_interval: list[float] | None = None
     """The interval head's slip limit, damage limit and sharpness (None: the paper's head)."""
+    tactile_features: list[float] | None = None
+    """The tactile readout's features of this episode (vtlog.policies.tactile; None: not recorded)."""
+    tactile_safe: list[float] | None = None
+    """The tactile readout's p(safe) at each candidate (None: no readout or no features)."""
 
     @property
     def outcome_correct(self) -> bool | None:
@@ -256,6 +263,9 @@ class Replayer:
         learned = self.config.training.get("baselines")
         self.baselines = Baselines.from_json(learned) if learned else None
         """The checkpoint's fixed threshold and per-class table (None: trained before they were kept)."""
+        readout = self.config.training.get("tactile_readout")
+        self.tactile_readout = FeatureReadout.from_json(readout) if readout else None
+        """The checkpoint's tactile readout (None: trained before it was kept, or too few labels)."""
         self.fast: InferenceModel = inference_model(
             self.model, settings.precision, [inputs.embed_arguments(device) for inputs in calibration]
         )
@@ -332,6 +342,26 @@ class Replayer:
             f"read as {named} {scores[named]:.2f}",
         )  # fmt: skip
 
+    def _tactile(self, features: list[float] | None, blend: Decision) -> tuple[Decision, np.ndarray | None]:
+        """The tactile rule's decision and the readout's p(safe); the blend rule's choice where
+        the checkpoint has no readout or the episode no feature."""
+        missing = (
+            "no tactile readout in this checkpoint" if self.tactile_readout is None
+            else "no GelSight frames in a pinch phase in this episode" if features is None else ""
+        )  # fmt: skip
+        if self.tactile_readout is None or features is None:
+            return Decision(
+                blend.threshold, "tactile", f"{missing}: the blend rule's choice, {blend.reason}"
+            ), None
+        thresholds = np.asarray(self.settings.thresholds, dtype=np.float64)
+        safe = self.tactile_readout.safe_probability(features, thresholds)
+        note = ", ".join(
+            f"{name.replace('_', ' ')} {value:.4g}"
+            for name, value in zip(self.tactile_readout.feature_names, features, strict=True)
+        )
+        margin = LEARNED_MARGIN if self.settings.margin is None else self.settings.margin
+        return tactile_rule(thresholds, safe, margin, note), safe
+
     def _object_class(self, fused: torch.Tensor) -> tuple[str | None, list[float]]:
         if self.model.object_head is None:
             return None, []
@@ -347,6 +377,8 @@ class Replayer:
         interval_limits = self.predicted_interval(fused)
         predicted_class, object_scores = self._object_class(fused)
         decisions = self.decide_all_rules(fused, probabilities, interval_limits, object_scores)
+        features = tactile_features(episode)
+        decisions["tactile"], tactile_safe = self._tactile(features, decisions["blend"])
         label = episode.grasp_label
         predicted_at_recorded = None
         if label is not None and label.force_threshold > 0:
@@ -374,6 +406,8 @@ class Replayer:
             trigger_frames=_trigger_frames(episode, decisions),
             source=episode.info.get("source", ""),
             predicted_interval=interval_limits,
+            tactile_features=features,
+            tactile_safe=None if tactile_safe is None else [float(p) for p in tactile_safe],
         )
         if output is not None:
             self._write_copy(episode, replay, output)

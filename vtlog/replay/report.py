@@ -185,6 +185,7 @@ def summarize(result: ReplayResult, truth: dict[str, SafeInterval]) -> ReplaySum
 
 
 POLICIES: dict[str, str] = {
+    "tactile": "learned: tactile readout (the pinch's GelSight contact patch), from training labels",
     "blend": "learned: model's p(safe) blended with the class table read from the frames",
     "interval": "learned: vtlog interval rule",
     "paper": "learned: paper rule (mean of safe candidates)",
@@ -246,8 +247,13 @@ def _rule_safe_probability(
     rule: str, replay: EpisodeReplay, result: ReplayResult, baselines: Baselines | None
 ) -> np.ndarray:
     """The p(safe) at each candidate a rule decided on, for its calibration: the model's; for the
-    blend rule, its mean with the table's under the episode's class probabilities (where known)."""
+    blend rule, its mean with the table's under the episode's class probabilities (where known);
+    for the tactile rule, the readout's (the blend rule's where it fell back to that)."""
     model_safe = np.asarray(replay.probabilities)[:, SAFE]
+    if rule == "tactile":
+        if replay.tactile_safe is not None:
+            return np.asarray(replay.tactile_safe, dtype=np.float64)
+        rule = "blend"
     if rule != "blend" or baselines is None or not replay.object_class_scores or not result.object_classes:
         return model_safe
     scores = dict(zip(result.object_classes, replay.object_class_scores, strict=True))
@@ -317,6 +323,7 @@ def group_policy_scores(
 
 
 SHORT_NAMES = {
+    "tactile": "tactile rule",
     "blend": "blend rule",
     "interval": "interval rule",
     "paper": "paper rule",
@@ -378,8 +385,8 @@ def policy_table_lines(summary: ReplaySummary) -> list[str]:
 
 CSV_COLUMNS = ("episode_id", "object_class", "recorded_threshold", "recorded_outcome", "predicted_at_recorded",
                "outcome_correct", "rule", "chosen_threshold", "paper_threshold", "interval_threshold",
-               "blend_threshold", "predicted_object_class", "latency_ms", "true_low", "true_high", "chosen_outcome",
-               "robot_threshold", "trigger_frame", "output", "predicted_low", "predicted_high",
+               "blend_threshold", "tactile_threshold", "predicted_object_class", "latency_ms", "true_low", "true_high",
+               "chosen_outcome", "robot_threshold", "trigger_frame", "output", "predicted_low", "predicted_high",
                "fixed_baseline_threshold", "per_class_baseline_threshold")  # fmt: skip
 
 
@@ -399,7 +406,7 @@ def write_report(result: ReplayResult, out_dir: Path, truth_file: Path | None = 
             "recorded_outcome": r.recorded_outcome, "predicted_at_recorded": r.predicted_at_recorded,
             "outcome_correct": r.outcome_correct, "rule": result.rule, "chosen_threshold": chosen,
             "paper_threshold": r.decisions["paper"], "interval_threshold": r.decisions["interval"],
-            "blend_threshold": r.decisions.get("blend"),
+            "blend_threshold": r.decisions.get("blend"), "tactile_threshold": r.decisions.get("tactile"),
             "predicted_object_class": r.predicted_object_class, "latency_ms": round(r.latency_ms, 3),
             "true_low": interval.low if interval else None, "true_high": interval.high if interval else None,
             "chosen_outcome": interval.outcome(chosen) if interval else None, "robot_threshold": r.robot_threshold,

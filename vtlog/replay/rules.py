@@ -16,7 +16,7 @@
   With the interval head (vtlog.models.heads) the model predicts the interval itself: the rule
   reads it directly, taking its centre (where p(safe) peaks), kept within the candidates'
   range, and declining when p(safe) there is below `margin`.
-- `blend` (the default): the model's p(safe) at each candidate averaged with the per-class
+- `blend`: the model's p(safe) at each candidate averaged with the per-class
   table's, the table read through the object head's class probabilities (from the frames, never
   the recorded class), and the candidate where that mean peaks. The table is the checkpoint's,
   fitted to its training labels (vtlog.policies.baselines). With a few dozen censored labels the
@@ -24,6 +24,14 @@
   (measured in docs/experiments.md: above the fixed threshold and level with or above the table
   on the seen fruits at 48, 70 and 96 grasps, where the interval rule alone was not). It needs an
   object head and the table; a checkpoint without them gets the interval rule's choice.
+- `tactile` (the default): the candidate where the tactile readout's p(safe) peaks. The readout
+  (vtlog.policies.tactile) is the interval fitted at training time to the training labels as a
+  function of the largest GelSight contact patch of the pinch, which grows with the object's
+  stiffness and size, so it tells apart instances of one class (ripeness) and needs no class (an
+  unseen fruit). With the few dozen labels the model is trained on, the Transformer's own
+  interval does not learn that from pixels (docs/experiments.md). An episode without a pinch
+  with GelSight frames, or a checkpoint without the readout, gets the blend rule's choice, and
+  the reason says so.
 """
 
 from __future__ import annotations
@@ -37,11 +45,11 @@ import numpy as np
 from vtlog.replay.errors import ReplayError
 
 SAFE = 1
-Rule = Literal["paper", "interval", "blend"]
-RULES: tuple[Rule, ...] = ("paper", "interval", "blend")
+Rule = Literal["paper", "interval", "blend", "tactile"]
+RULES: tuple[Rule, ...] = ("paper", "interval", "blend", "tactile")
 FRAME_RULES: tuple[Rule, ...] = ("paper", "interval")
 """The rules that need nothing but the per-candidate probabilities (`decide`)."""
-DEFAULT_RULE: Rule = "blend"
+DEFAULT_RULE: Rule = "tactile"
 DEFAULT_MARGIN = 0.5
 """The interval rule on per-candidate probabilities (the paper's head) declines a safe run
 whose mean p(safe) is below this."""
@@ -205,6 +213,19 @@ def blended_rule(
     return Decision(float(thresholds[best]), "blend", f"highest {figures}")
 
 
+def tactile_rule(
+    thresholds: np.ndarray, readout_safe: np.ndarray, margin: float = LEARNED_MARGIN, feature_note: str = ""
+) -> Decision:
+    """The tactile rule: the candidate where the tactile readout's p(safe) peaks (the first of
+    ties: the gentler grasp); declined when it is below `margin`. `feature_note` names the
+    feature's value, for the reason."""
+    best = int(np.argmax(readout_safe))
+    figures = f"tactile readout p(safe) {float(readout_safe[best]):.2f}{' (' + feature_note + ')' if feature_note else ''}"
+    if readout_safe[best] < margin:
+        return Decision(None, "tactile", f"best {figures} < margin {margin:g} at {thresholds[best]:g}")
+    return Decision(float(thresholds[best]), "tactile", f"highest {figures}")
+
+
 def most_confident_safe(thresholds: np.ndarray, probabilities: np.ndarray, decision: Decision) -> Decision:
     """The fallback when a rule's value re-scores as unsafe: the candidate of its run that is
     itself predicted safe with the highest p(safe); no decision when the run has none."""
@@ -224,11 +245,11 @@ def most_confident_safe(thresholds: np.ndarray, probabilities: np.ndarray, decis
 def decide(
     rule: str, thresholds: np.ndarray, probabilities: np.ndarray, margin: float = DEFAULT_MARGIN
 ) -> Decision:
-    """Apply a rule of `FRAME_RULES` by name (the blend rule also needs the class table:
-    `vtlog.replay.engine.Replayer` makes it)."""
-    if rule == "blend":
+    """Apply a rule of `FRAME_RULES` by name (the blend and tactile rules also need what the
+    checkpoint learned from its training labels: `vtlog.replay.engine.Replayer` makes them)."""
+    if rule in ("blend", "tactile"):
         raise ReplayError(
-            "the blend rule needs the object head's class probabilities and the per-class table"
+            f"the {rule} rule needs the checkpoint's per-class table or tactile readout: replay with a checkpoint"
         )
     if rule == "paper":
         return paper_rule(thresholds, probabilities)

@@ -39,6 +39,7 @@ from tqdm import tqdm
 
 from vtlog.atomic import remove_stale_outputs, save_figure_atomic, write_text_atomic
 from vtlog.episode import contract
+from vtlog.episode.reader import Episode
 from vtlog.errors import OverwriteError
 from vtlog.executors.choice import LOCAL, ExecutorChoice
 from vtlog.models.attention import PIXEL_SCALE
@@ -49,6 +50,8 @@ from vtlog.models.heads import IntervalOutcomeHead
 from vtlog.models.presets import FAMILIES, HEADS, MODALITIES, PRESET_NAMES, default_spec
 from vtlog.models.slip_model import SlipDetectionModel
 from vtlog.policies.baselines import Baselines, LabelledGrasp, learn_baselines
+from vtlog.policies.feature_readout import FeatureReadout
+from vtlog.policies.tactile import fit_tactile_readout, tactile_features
 from vtlog.replay.rules import parse_thresholds
 from vtlog.runtime import torch_threads, tune_allocator
 from vtlog.training.cache import FrameCache, default_cache_dir
@@ -635,7 +638,17 @@ def _training_info(
         "train_episodes": len(split.train),
         "val_episodes": len(split.val),
         "test_episodes": [_relative(r, config.data_dir) for r in split.test],
-        **({"baselines": training_baselines(split.train).to_json()} if config.task == "grasp" else {}),
+        **(_learned_from_labels(split.train) if config.task == "grasp" else {}),
+    }
+
+
+def _learned_from_labels(records: Sequence[EpisodeRecord]) -> dict[str, Any]:
+    """What a grasp checkpoint keeps beside its weights for replay: the baselines, and the
+    tactile readout where enough training grasps have a pinch's max depth."""
+    readout = training_tactile_readout(records)
+    return {
+        "baselines": training_baselines(records).to_json(),
+        **({"tactile_readout": readout.to_json()} if readout is not None else {}),
     }
 
 
@@ -648,6 +661,17 @@ def training_baselines(records: Sequence[EpisodeRecord]) -> Baselines:
         if r.force_threshold is not None and r.outcome is not None
     ]
     return learn_baselines(labels, parse_thresholds(contract.DEFAULT_THRESHOLDS))
+
+
+def training_tactile_readout(records: Sequence[EpisodeRecord]) -> FeatureReadout | None:
+    """The tactile readout (vtlog.policies.tactile) fitted to a split's training labels; None when
+    too few of them have the feature."""
+    labelled = [r for r in records if r.force_threshold is not None and r.outcome is not None]
+    return fit_tactile_readout(
+        [tactile_features(Episode.open(r.path)) for r in labelled],
+        [float(r.force_threshold or 0.0) for r in labelled],
+        [int(r.outcome or 0) for r in labelled],
+    )
 
 
 def _train_mode(model: Model, config: TrainConfig) -> None:

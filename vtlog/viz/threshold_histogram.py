@@ -19,7 +19,12 @@ from vtlog.errors import VtlogError
 REPORT_JSON = "report.json"
 DECISIONS_CSV = "decisions.csv"
 NO_DECISION = "none"
-RULE_COLUMNS = {"paper": "paper_threshold", "interval": "interval_threshold", "blend": "blend_threshold"}
+RULE_COLUMNS = {
+    "paper": "paper_threshold",
+    "interval": "interval_threshold",
+    "blend": "blend_threshold",
+    "tactile": "tactile_threshold",
+}
 
 
 @dataclass(frozen=True)
