@@ -56,6 +56,13 @@ def test_the_peak_contact_is_the_largest_patch_against_the_sensor_before_contact
     assert peak_contact_fraction(_press(0), [_press(0)]) == 0.0  # nothing touched
 
 
+def test_a_large_frame_gives_the_patch_of_its_working_size_copy() -> None:
+    """640x480 frames are shrunk to 200 px wide first (10x cheaper); the fraction stays the disc's."""
+    large = peak_contact_fraction(_press(0, (480, 640)), [_press(120, (480, 640))])
+    expected = np.pi * 120**2 / (480 * 640)
+    assert abs(large - expected) < 0.1 * expected
+
+
 def test_an_episode_gives_the_peak_of_its_pinch_frames(tmp_path: Path) -> None:
     write_test_episode(tmp_path / "ep.mcap", frames_per_phase=10, with_depth=False)
     episode = Episode.open(tmp_path / "ep.mcap")

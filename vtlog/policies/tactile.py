@@ -18,6 +18,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+import cv2
 import numpy as np
 
 from vtlog.episode.reader import Episode
@@ -29,12 +30,23 @@ TACTILE_FEATURES = ("pinch_peak_contact_fraction",)
 MIN_TACTILE_LABELS = 8
 """Fewer training grasps with the feature than this make no readout (the rule then falls back)."""
 MIN_PINCH_FRAMES = 2
+WORKING_WIDTH = 200
+"""Wider frames are shrunk to this width first: the patch is a fraction of the frame, so the
+size only sets the cost (a 640x480 frame's contact mask takes 15 ms, one of 200x150 1.4 ms)."""
+
+
+def _working(frame: np.ndarray) -> np.ndarray:
+    if frame.shape[1] <= WORKING_WIDTH:
+        return frame
+    height = max(1, round(frame.shape[0] * WORKING_WIDTH / frame.shape[1]))
+    return np.asarray(cv2.resize(frame, (WORKING_WIDTH, height), interpolation=cv2.INTER_AREA))
 
 
 def peak_contact_fraction(reference: np.ndarray, frames: Sequence[np.ndarray]) -> float:
     """The largest contact patch of `frames` against `reference` (the sensor before contact), as
-    a fraction of the frame's pixels."""
-    return max(float(uncalibrated_contact(reference, frame).contact.mean()) for frame in frames)
+    a fraction of the frame's pixels (measured at `WORKING_WIDTH` at most)."""
+    before = _working(reference)
+    return max(float(uncalibrated_contact(before, _working(frame)).contact.mean()) for frame in frames)
 
 
 def tactile_features(episode: Episode) -> list[float] | None:

@@ -638,14 +638,14 @@ def _training_info(
         "train_episodes": len(split.train),
         "val_episodes": len(split.val),
         "test_episodes": [_relative(r, config.data_dir) for r in split.test],
-        **(_learned_from_labels(split.train) if config.task == "grasp" else {}),
+        **(_learned_from_labels(split.train, config.progress) if config.task == "grasp" else {}),
     }
 
 
-def _learned_from_labels(records: Sequence[EpisodeRecord]) -> dict[str, Any]:
+def _learned_from_labels(records: Sequence[EpisodeRecord], progress: bool = False) -> dict[str, Any]:
     """What a grasp checkpoint keeps beside its weights for replay: the baselines, and the
-    tactile readout where enough training grasps have a pinch's max depth."""
-    readout = training_tactile_readout(records)
+    tactile readout where enough training grasps have GelSight frames in a pinch."""
+    readout = training_tactile_readout(records, progress)
     return {
         "baselines": training_baselines(records).to_json(),
         **({"tactile_readout": readout.to_json()} if readout is not None else {}),
@@ -663,12 +663,15 @@ def training_baselines(records: Sequence[EpisodeRecord]) -> Baselines:
     return learn_baselines(labels, parse_thresholds(contract.DEFAULT_THRESHOLDS))
 
 
-def training_tactile_readout(records: Sequence[EpisodeRecord]) -> FeatureReadout | None:
+def training_tactile_readout(
+    records: Sequence[EpisodeRecord], progress: bool = False
+) -> FeatureReadout | None:
     """The tactile readout (vtlog.policies.tactile) fitted to a split's training labels; None when
-    too few of them have the feature."""
+    too few of them have the feature. Reads each grasp's pinch frames (about 0.1 s a grasp)."""
     labelled = [r for r in records if r.force_threshold is not None and r.outcome is not None]
+    bar = tqdm(labelled, desc="tactile readout", disable=not progress, leave=False, unit="grasp")
     return fit_tactile_readout(
-        [tactile_features(Episode.open(r.path)) for r in labelled],
+        [tactile_features(Episode.open(r.path)) for r in bar],
         [float(r.force_threshold or 0.0) for r in labelled],
         [int(r.outcome or 0) for r in labelled],
     )
