@@ -195,35 +195,47 @@ def blended_safe_probability(model_safe: np.ndarray, table_safe: np.ndarray) -> 
     return (np.asarray(model_safe, dtype=np.float64) + np.asarray(table_safe, dtype=np.float64)) / 2
 
 
+def _peak_decision(
+    rule: str, thresholds: np.ndarray, safe: np.ndarray, margin: float, figures: str
+) -> Decision:
+    """The candidate where `safe` peaks (the first of ties: the gentler grasp), declined when the
+    peak is below `margin`; `figures` (what was read at the peak) goes into the reason."""
+    best = int(np.argmax(safe))
+    if safe[best] < margin:
+        return Decision(None, rule, f"best {figures} < margin {margin:g} at {thresholds[best]:g}")
+    return Decision(float(thresholds[best]), rule, f"highest {figures}")
+
+
 def blended_rule(
     thresholds: np.ndarray, model_safe: np.ndarray, table_safe: np.ndarray, margin: float = LEARNED_MARGIN,
     table_note: str = "",
 ) -> Decision:  # fmt: skip
-    """The blend rule: the candidate where the mean of the model's and the table's p(safe) peaks
-    (the first of ties: the gentler grasp); declined when that mean is below `margin`.
-    `table_note` says which class the table was read as, for the reason."""
+    """The blend rule: the candidate where the mean of the model's and the table's p(safe) peaks;
+    declined when that mean is below `margin`. `table_note` says which class the table was read
+    as, for the reason."""
     blended = blended_safe_probability(model_safe, table_safe)
     best = int(np.argmax(blended))
     figures = (
         f"mean p(safe) {blended[best]:.2f} (model {float(model_safe[best]):.2f}, table "
         f"{float(table_safe[best]):.2f}{'; ' + table_note if table_note else ''})"
     )
-    if blended[best] < margin:
-        return Decision(None, "blend", f"best {figures} < margin {margin:g} at {thresholds[best]:g}")
-    return Decision(float(thresholds[best]), "blend", f"highest {figures}")
+    return _peak_decision("blend", thresholds, blended, margin, figures)
 
 
 def tactile_rule(
     thresholds: np.ndarray, readout_safe: np.ndarray, margin: float = LEARNED_MARGIN, feature_note: str = ""
 ) -> Decision:
-    """The tactile rule: the candidate where the tactile readout's p(safe) peaks (the first of
-    ties: the gentler grasp); declined when it is below `margin`. `feature_note` names the
-    feature's value, for the reason."""
+    """The tactile rule: the candidate where the tactile readout's p(safe) peaks; declined when it
+    is below `margin`. `feature_note` names the feature's value, for the reason."""
     best = int(np.argmax(readout_safe))
-    figures = f"tactile readout p(safe) {float(readout_safe[best]):.2f}{' (' + feature_note + ')' if feature_note else ''}"
-    if readout_safe[best] < margin:
-        return Decision(None, "tactile", f"best {figures} < margin {margin:g} at {thresholds[best]:g}")
-    return Decision(float(thresholds[best]), "tactile", f"highest {figures}")
+    note = f" ({feature_note})" if feature_note else ""
+    return _peak_decision(
+        "tactile",
+        thresholds,
+        readout_safe,
+        margin,
+        f"tactile readout p(safe) {float(readout_safe[best]):.2f}{note}",
+    )
 
 
 def most_confident_safe(thresholds: np.ndarray, probabilities: np.ndarray, decision: Decision) -> Decision:
