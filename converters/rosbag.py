@@ -323,7 +323,7 @@ class RosbagConverter:
                 "kind": "grasp",
             }
             try:
-                plan = self.bag_plan(bag)
+                plan = self.bag_plan(bag, relative)
             except SourceFormatError as err:
                 planned.append(
                     EpisodeSource(
@@ -379,8 +379,10 @@ class RosbagConverter:
                 )
         return roles
 
-    def bag_plan(self, bag: Path) -> BagPlan:
-        """The grasps of one bag, which topic fills which role, and how the grasps were found."""
+    def bag_plan(self, bag: Path, shown_as: str | None = None) -> BagPlan:
+        """The grasps of one bag, which topic fills which role, and how the grasps were found;
+        `shown_as` names the bag in the summary line (its path below the source, so that two
+        sessions' `recording/` bags can be told apart; by default its own name)."""
         reader = _open(bag, self.salvage)
         try:
             roles = self._roles(bag, reader)
@@ -393,7 +395,9 @@ class RosbagConverter:
             reader.close()
         strategy, windows = self._split(bag, roles, scan, bag_start, bag_end, infer_phases)
         dropped = {t: v for t, v in present.items() if t not in roles.values()}
-        summary = _bag_summary(bag, strategy, self.split, windows, roles, dropped, scan, infer_phases)
+        summary = _bag_summary(
+            shown_as or bag.name, strategy, self.split, windows, roles, dropped, scan, infer_phases
+        )
         salvaged = describe_salvage(reader)
         if salvaged:
             summary += f"; cut short: {salvaged}"
@@ -712,7 +716,7 @@ def _count(number: int, noun: str) -> str:
 
 
 def _bag_summary(
-    bag: Path,
+    shown_as: str,
     strategy: str,
     asked: str,
     windows: list[_Window],
@@ -723,7 +727,7 @@ def _bag_summary(
 ) -> str:
     """One line: how the bag was split, what was kept, dropped, left outside and inferred."""
     how = f"split by {strategy}" + (" (auto)" if asked == "auto" else "")
-    parts = [f"{bag.name}: {_count(len(windows), 'grasp')} {how}"]
+    parts = [f"{shown_as}: {_count(len(windows), 'grasp')} {how}"]
     parts.append(f"kept {_count(len(roles), 'topic')}")
     if dropped:
         names = ", ".join(f"{t} ({n})" for t, (_, n) in sorted(dropped.items()))

@@ -104,3 +104,7 @@ def test_bags_of_the_same_name_in_session_folders_all_convert(tmp_path: Path) ->
         Episode.open(p).metadata["vtlog.episode"]["source"] for p in (tmp_path / "out").rglob("*.mcap")
     }
     assert sources == {"kiwi.bag", "monday/recording", "run", "run.bag", "tuesday/recording"}
+    # One summary line a bag, each led by its path below the source (two sessions' lines were
+    # one: both read "recording: 1 grasp ..." and the identical lines were merged).
+    leads = sorted(note.split(":")[0] for note in summary.notes)
+    assert leads == ["kiwi.bag", "monday/recording", "run", "run.bag", "tuesday/recording"], summary.notes
