@@ -7,11 +7,13 @@ import json
 from pathlib import Path
 from types import SimpleNamespace
 
+import cv2
 import numpy as np
 
 from tests.episode_factory import write_test_episode
 from vtlog.episode.reader import Episode, PhaseSegment
 from vtlog.errors import VtlogError
+from vtlog.gelsight.depth import spearman
 from vtlog.policies.feature_readout import FeatureReadout
 from vtlog.policies.interval_fit import fit_interval
 from vtlog.policies.tactile import (
@@ -129,3 +131,23 @@ def test_an_episode_without_a_pinch_or_colour_gelsight_frames_has_no_feature() -
     mono = [p[:, :, 0] for p in presses]
     assert tactile_features(_Recording(["pinch"], mono)) is None  # type: ignore[arg-type]
     assert tactile_features(_Recording(["pinch"], presses[:1])) is None  # type: ignore[arg-type]
+
+
+def test_on_real_gelsight_frames_the_patch_grows_as_the_gripper_closes(real_slip_sample: Path) -> None:
+    """Li et al.'s real grasps (GelSight, 640x480 JPEG) at gripper widths 1-2 mm apart: a
+    narrower grip presses the gel more, so the patch over each grasp's 21 frames (against its
+    first) ranks against the width. Measured: Spearman -0.67 (object001, 11 grasps) and -0.42
+    (object002, 9 grasps)."""
+    for name in ("object001", "object002"):
+        widths, patches = [], []
+        for line in (real_slip_sample / f"{name}_result.dat").read_text().splitlines():
+            fields = line.split()
+            folder = real_slip_sample / name / f"{fields[6]}_mm"
+            frames = [
+                cv2.cvtColor(cv2.imread(str(p)), cv2.COLOR_BGR2RGB)
+                for p in sorted(folder.glob("gelsight_imgw*.jpg"))
+            ]
+            assert len(frames) == 21, folder
+            widths.append(float(fields[0]))
+            patches.append(peak_contact_fraction(frames[0], frames[1:]))
+        assert spearman(patches, widths) <= -0.3, (name, widths, patches)
