@@ -9,6 +9,7 @@ from types import SimpleNamespace
 
 import cv2
 import numpy as np
+import torch
 
 from tests.episode_factory import write_test_episode
 from vtlog.episode.reader import Episode, PhaseSegment
@@ -151,3 +152,13 @@ def test_on_real_gelsight_frames_the_patch_grows_as_the_gripper_closes(real_slip
             widths.append(float(fields[0]))
             patches.append(peak_contact_fraction(frames[0], frames[1:]))
         assert spearman(patches, widths) <= -0.3, (name, widths, patches)
+
+
+def test_fitting_leaves_the_callers_random_state_alone() -> None:
+    """Training fits the readout before its first epoch: a reseeded global generator would change
+    every dropout mask after it."""
+    depth, _, threshold, outcome = _grasps(20, seed=4)
+    torch.manual_seed(123)
+    before = torch.random.get_rng_state()
+    assert fit_tactile_readout([[d] for d in depth], list(threshold), list(outcome)) is not None
+    assert torch.equal(torch.random.get_rng_state(), before)

@@ -184,3 +184,34 @@ def test_banana_fine_tune_learns_in_fewer_epochs_than_scratch(
             gains[name].append(max(history) - majority)
     fine_tune, scratch = (sum(v) / len(v) for v in (gains["fine_tune"], gains["scratch"]))
     assert fine_tune >= scratch + 0.05, gains
+
+
+def test_the_tactile_readout_is_kept_without_changing_the_trained_weights(
+    sim_data: dict[str, Path], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Training fits the tactile readout on its training grasps and keeps it in the checkpoint; the
+    fit does not touch the training's random state, so the weights are those of a run without it."""
+    lines: list[str] = []
+
+    def run(name: str) -> Path:
+        config = TrainConfig(
+            task="grasp", family="vivit", data_dir=sim_data["fruit"], run_dir=sim_data["runs"] / name,  # type: ignore[arg-type]
+            preset="tiny", epochs=1, batch_size=8, progress=False, cache_dir=sim_data["cache"], split="ratio:3:1",
+        )  # fmt: skip
+        return train(config, echo=lines.append).splits[0].last
+
+    with_readout = run("tactile-on")
+    training = read_checkpoint_config(with_readout).training
+    readout = training["tactile_readout"]
+    assert (
+        readout["features"] == ["pinch_peak_contact_fraction"]
+        and readout["labels"] == training["train_episodes"]
+    )
+    assert any(f"tactile readout fitted on {readout['labels']} training grasps" in line for line in lines), (
+        lines
+    )
+    monkeypatch.setattr("vtlog.policies.tactile.MIN_TACTILE_LABELS", 10**6)
+    without = run("tactile-off")
+    assert "tactile_readout" not in read_checkpoint_config(without).training
+    assert any("no tactile readout" in line for line in lines), lines
+    assert (with_readout / "model.safetensors").read_bytes() == (without / "model.safetensors").read_bytes()

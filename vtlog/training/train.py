@@ -51,7 +51,7 @@ from vtlog.models.presets import FAMILIES, HEADS, MODALITIES, PRESET_NAMES, defa
 from vtlog.models.slip_model import SlipDetectionModel
 from vtlog.policies.baselines import Baselines, LabelledGrasp, learn_baselines
 from vtlog.policies.feature_readout import FeatureReadout
-from vtlog.policies.tactile import fit_tactile_readout, tactile_features
+from vtlog.policies.tactile import MIN_TACTILE_LABELS, fit_tactile_readout, tactile_features
 from vtlog.replay.rules import parse_thresholds
 from vtlog.runtime import torch_threads, tune_allocator
 from vtlog.training.cache import FrameCache, default_cache_dir
@@ -825,6 +825,13 @@ def train_split(
         plain["data_parallel_workers"] = parallel.world_size  # batch_size is per worker
     if config.task == "grasp":
         plain["object_loss"] = object_loss_weight(config, model)
+        readout = plain.get("tactile_readout")
+        echo(
+            f"{split.name}: tactile readout fitted on {readout['labels']} training grasps (the tactile rule reads it)"
+            if readout
+            else f"{split.name}: no tactile readout: fewer than {MIN_TACTILE_LABELS} training grasps have GelSight "
+            "frames in a pinch, so the tactile rule will take the blend rule's choice"
+        )
     resumed = read_resume_point(result.last, plain) if config.resume else None
     if resumed is not None:
         pixel_means = resumed[1].get("pixel_mean")
