@@ -101,3 +101,9 @@ def test_the_rules_calibration_is_scored_on_the_readouts_p_safe(episode: Path, t
     model_safe = [row[1] for row in replay.probabilities]
     on_model = score_policy([GraspChoice(chosen, 6.0, 9.0, model_safe)], list(CANDIDATES)).ece
     assert scores["tactile"].ece == on_readout and on_readout != on_model
+
+
+def test_the_margin_option_reaches_the_tactile_rule(episode: Path, tmp_path: Path) -> None:
+    settings = ReplaySettings(CANDIDATES, margin=0.999)  # no readout is that sure here
+    replay = Replayer(_checkpoint(tmp_path, with_readout=True), settings).replay(episode, None)
+    assert replay.decisions["tactile"] is None and "< margin 0.999" in replay.decision_reasons["tactile"]

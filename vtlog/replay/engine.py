@@ -271,6 +271,12 @@ class Replayer:
         )
 
     @property
+    def learned_margin(self) -> float:
+        """The margin of the rules that read a likelihood-trained p(safe) (interval head, blend,
+        tactile): `--margin`, else `LEARNED_MARGIN`."""
+        return LEARNED_MARGIN if self.settings.margin is None else self.settings.margin
+
+    @property
     def family(self) -> str:
         return self.config.spec.family
 
@@ -315,7 +321,7 @@ class Replayer:
         if interval_limits is not None:
             decisions["interval"] = learned_interval_rule(
                 thresholds, interval_limits[0], interval_limits[1],
-                lambda t: float(self._rescore(fused, t)[0, SAFE]), LEARNED_MARGIN if asked is None else asked,
+                lambda t: float(self._rescore(fused, t)[0, SAFE]), self.learned_margin,
             )  # fmt: skip
         else:
             interval = decisions["interval"]
@@ -338,7 +344,7 @@ class Replayer:
         named = max(scores, key=lambda name: scores[name])
         return blended_rule(
             thresholds, probabilities[:, SAFE], self.baselines.safe_probability_given(scores, thresholds),
-            LEARNED_MARGIN if self.settings.margin is None else self.settings.margin,
+            self.learned_margin,
             f"read as {named} {scores[named]:.2f}",
         )  # fmt: skip
 
@@ -359,8 +365,7 @@ class Replayer:
             f"{name.replace('_', ' ')} {value:.4g}"
             for name, value in zip(self.tactile_readout.feature_names, features, strict=True)
         )
-        margin = LEARNED_MARGIN if self.settings.margin is None else self.settings.margin
-        return tactile_rule(thresholds, safe, margin, note), safe
+        return tactile_rule(thresholds, safe, self.learned_margin, note), safe
 
     def _object_class(self, fused: torch.Tensor) -> tuple[str | None, list[float]]:
         if self.model.object_head is None:
