@@ -52,6 +52,7 @@ def test_report_figures_come_from_this_run_and_beat_chance(demo_dir: Path) -> No
     for group in ("held_out_seen", "unseen"):
         policies = figures["policies"][group]
         assert set(policies) == {
+            "tactile",
             "blend",
             "interval",
             "paper",
@@ -66,7 +67,8 @@ def test_report_figures_come_from_this_run_and_beat_chance(demo_dir: Path) -> No
             assert f"| {100 * p['success']:.1f}% |" in report, (group, name)  # every figure is in the report
     kiwi = [e for e in read_manifest(demo_dir / "episodes") if e.object == "kiwi"]
     assert figures["policies"]["unseen"]["interval"]["grasps"] == len(kiwi)
-    for label in ("learned: model's p(safe) blended with the class table read from the frames",
+    for label in ("learned: tactile readout (the pinch's GelSight contact patch), from training labels",
+                  "learned: model's p(safe) blended with the class table read from the frames",
                   "learned: vtlog interval rule", "baseline: single fixed threshold (from training labels)",
                   "baseline: threshold per class (table from training labels)", "ceiling: best single fixed"):  # fmt: skip
         assert label in report
