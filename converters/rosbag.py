@@ -487,13 +487,14 @@ class RosbagConverter:
             whole = _with_protocol_phases(whole, scan, contact, "whole bag")
         return strategy, [whole]
 
-    def inspect_bag(self, bag: Path, stem: str | None = None) -> SourceReport:
+    def inspect_bag(self, bag: Path, stem: str | None = None, shown_as: str | None = None) -> SourceReport:
         """What converting `bag` would make, and every problem found (`vtlog inspect`); `stem`:
-        the name its episodes start with (`episode_stems`), by default the bag's own."""
+        the name its episodes start with (`episode_stems`), by default the bag's own; `shown_as`:
+        the bag's name in the summary line, as the conversion gives it (`bag_plan`)."""
         report = SourceReport(str(bag), _bag_format(bag))
         plan: BagPlan | None = None
         try:
-            plan = self.bag_plan(bag)
+            plan = self.bag_plan(bag, shown_as)
         except SourceFormatError as err:
             report.problems.append(str(err))
         try:

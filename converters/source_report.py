@@ -145,8 +145,12 @@ def inspect_sources(
     if bags:
         converter = CONVERTER.with_topic_map(topic_map) if topic_map else CONVERTER
         converter = converter.with_split(split or "auto").with_salvage(salvage)
-        stems = episode_stems([bag.resolve() for bag in bags], bag_root(path))
-        return [converter.inspect_bag(bag, stems[bag.resolve()]) for bag in bags]
+        root = bag_root(path)
+        stems = episode_stems([bag.resolve() for bag in bags], root)
+        return [
+            converter.inspect_bag(bag, stems[bag.resolve()], bag.resolve().relative_to(root).as_posix())
+            for bag in bags
+        ]
     dataset = detect_format(path)
     report = SourceReport(str(path), f"{dataset.name} dataset")
     planned = dataset.plan(path)

@@ -8,6 +8,7 @@ import pytest
 
 from converters import detect_format
 from converters.pipeline import convert_sources
+from converters.source_report import inspect_sources
 from tests.converters.source_fixtures import make_bag
 from vtlog.episode import Episode, contract
 from vtlog.episode.validate import validate_episode
@@ -108,3 +109,5 @@ def test_bags_of_the_same_name_in_session_folders_all_convert(tmp_path: Path) ->
     # one: both read "recording: 1 grasp ..." and the identical lines were merged).
     leads = sorted(note.split(":")[0] for note in summary.notes)
     assert leads == ["kiwi.bag", "monday/recording", "run", "run.bag", "tuesday/recording"], summary.notes
+    inspected = sorted(report.summary.split(":")[0] for report in inspect_sources(root))
+    assert inspected == leads  # `vtlog inspect` quotes the line the conversion prints
