@@ -121,7 +121,7 @@ class _Recording:
     def frames(self, sensor: str, phase: str | None = None) -> list[object]:
         if self._frames is None:
             raise VtlogError("has no /gelsight/image stream")
-        return [SimpleNamespace(image=lambda f=f: f) for f in self._frames]
+        return [SimpleNamespace(image=lambda f=f: f, capture_ns=i) for i, f in enumerate(self._frames)]
 
 
 def test_an_episode_without_a_pinch_or_colour_gelsight_frames_has_no_feature() -> None:

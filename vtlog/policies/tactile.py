@@ -51,11 +51,13 @@ def peak_contact_fraction(reference: np.ndarray, frames: Sequence[np.ndarray]) -
 
 def tactile_features(episode: Episode) -> list[float] | None:
     """The readout's features for one episode, None when it has no pinch with GelSight frames."""
-    if not any(p.phase == "pinch" for p in episode.phases):
+    pinch = [p for p in episode.phases if p.phase == "pinch"]
+    if not pinch:
         return None
     try:
-        first = episode.frames("gelsight")[0].image()
-        frames = [f.image() for f in episode.frames("gelsight", "pinch")]
+        recorded = episode.frames("gelsight")  # read once: the first frame and the pinch's
+        first = recorded[0].image()
+        frames = [f.image() for f in recorded if pinch[0].start_ns <= f.capture_ns <= pinch[0].end_ns]
     except VtlogError:
         return None  # no GelSight stream: the rule falls back and says why
     if len(frames) < MIN_PINCH_FRAMES or any(f.shape != first.shape or f.ndim != 3 for f in frames):
