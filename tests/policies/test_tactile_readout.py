@@ -132,6 +132,8 @@ def test_an_episode_without_a_pinch_or_colour_gelsight_frames_has_no_feature() -
     mono = [p[:, :, 0] for p in presses]
     assert tactile_features(_Recording(["pinch"], mono)) is None  # type: ignore[arg-type]
     assert tactile_features(_Recording(["pinch"], presses[:1])) is None  # type: ignore[arg-type]
+    # a GelSight channel without a message (a bag whose sensor published outside the grasp)
+    assert tactile_features(_Recording(["pinch"], [])) is None  # type: ignore[arg-type]
 
 
 def test_on_real_gelsight_frames_the_patch_grows_as_the_gripper_closes(real_slip_sample: Path) -> None:

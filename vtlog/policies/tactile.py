@@ -56,6 +56,8 @@ def tactile_features(episode: Episode) -> list[float] | None:
         return None
     try:
         recorded = episode.frames("gelsight")  # read once: the first frame and the pinch's
+        if not recorded:
+            return None  # a GelSight channel without a message
         first = recorded[0].image()
         frames = [f.image() for f in recorded if pinch[0].start_ns <= f.capture_ns <= pinch[0].end_ns]
     except VtlogError:
