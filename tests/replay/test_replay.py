@@ -121,6 +121,8 @@ def test_bad_episodes_are_skipped_and_reported(checkpoint: Path, episodes: Path,
     assert "replayed 1 episodes" in outcome.output
     assert "short.mcap" in outcome.output and "needs at least 22" in outcome.output
     assert "broken.mcap" in outcome.output and "truncated" in outcome.output
+    short_lines = [line for line in outcome.output.splitlines() if "short.mcap" in line]
+    assert short_lines and all(line.count("short.mcap") == 1 for line in short_lines), short_lines
     assert (tmp_path / "o" / "report.md").is_file()
     assert "Skipped episodes" in (tmp_path / "o" / "report.md").read_text()
 

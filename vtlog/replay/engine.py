@@ -452,7 +452,9 @@ class Replayer:
         except CheckpointError:
             raise
         except VtlogError as err:
-            return ReplayFailure(str(job.path), str(err))
+            # the failure names its episode already: its reason need not repeat the path
+            reason = err.reason if err.path == str(job.path) and err.line is None else str(err)
+            return ReplayFailure(str(job.path), reason)
 
 
 # -- many episodes -----------------------------------------------------------------------------
