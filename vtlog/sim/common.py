@@ -13,20 +13,11 @@ import numpy as np
 import numpy.typing as npt
 
 from vtlog.sim.errors import SimulatorError
+from vtlog.sim.png import encode_png
 
 JPEG_QUALITY = 95
 """As the real Li et al. frames: their quantisation tables are the IJG tables at quality 95
 (luma 2, 1, 1, 2, 2, 4, 5, 6, ...), 4:2:0 chroma subsampling (OpenCV's default too)."""
-
-
-PNG_PARAMS = [cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_HUFFMAN_ONLY] + (
-    [cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_AVG] if hasattr(cv2, "IMWRITE_PNG_FILTER") else []
-)  # OpenCV before 4.10 has no filter choice: Huffman only with libpng's adaptive filters, as small
-"""The average filter with Huffman coding only: the frames' sensor noise leaves deflate's string
-matching little to find. Against OpenCV's defaults on simulated frames (20 of each, best of 2,
-2-core AMD EPYC at load 2, OpenCV 5.1): 640x480 camera PNGs 7.8% smaller and 14% faster to
-encode (13.4 against 15.6 ms), 200x150 GelSight PNGs 3.5% smaller and ~40% faster; the pixels
-are the same. Higher zlib levels gained 5% at 9x the time."""
 
 
 @contextlib.contextmanager
@@ -48,11 +39,11 @@ def stream_rng(seed: int, *keys: int) -> np.random.Generator:
 
 
 def encode_image(image: npt.NDArray[np.uint8], ext: str) -> bytes:
-    """PNG or JPEG bytes of a BGR image (deterministic for the same pixels)."""
-    params = (
-        [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY] if ext == ".jpg" else PNG_PARAMS if ext == ".png" else []
-    )
-    ok, buffer = cv2.imencode(ext, image, params)
+    """PNG or JPEG bytes of a BGR image (deterministic for the same pixels); 8-bit PNGs by
+    vtlog's own encoder (`vtlog.sim.png`, twice as fast as OpenCV's on the simulator's frames)."""
+    if ext == ".png" and image.dtype == np.uint8:
+        return encode_png(image)
+    ok, buffer = cv2.imencode(ext, image, [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY] if ext == ".jpg" else [])
     if not ok:
         raise SimulatorError(f"OpenCV could not encode a {image.shape} image as {ext}")
     return buffer.tobytes()
