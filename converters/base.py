@@ -17,7 +17,7 @@ import numpy as np
 from converters.errors import SourceFormatError
 from vtlog import __version__
 from vtlog.episode import contract
-from vtlog.episode.image_header import ImageHeader, ImageHeaderError, image_header
+from vtlog.episode.image_header import ImageHeader, ImageHeaderError, image_header, png_is_whole
 
 # Bumped whenever a converter's output for the same input changes (re-runs then reconvert).
 # 2: labels, phases and source records written (and flushed) before the frames, for salvage.
@@ -183,6 +183,8 @@ def check_image(data: bytes, image_format: str, path: Path | str) -> ImageHeader
     too_large = header.too_large()
     if too_large:
         raise SourceFormatError(f"{image_format} image {too_large}; refusing to decode it", path=path)
+    if image_format == "png" and png_is_whole(data):
+        return header  # proven whole without decoding it (checked against libpng in tests/episode)
     decoded = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_UNCHANGED)
     if decoded is None:
         raise SourceFormatError(f"{image_format} data does not decode", path=path)

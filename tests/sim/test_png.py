@@ -9,6 +9,7 @@ import cv2
 import numpy as np
 import pytest
 
+import vtlog.deflate
 from vtlog.sim import png
 
 
@@ -77,7 +78,7 @@ def test_the_bytes_are_the_standard_librarys(monkeypatch: pytest.MonkeyPatch) ->
     same files (the simulator's outputs are compared by hash across runs)."""
     image = np.random.default_rng(5).integers(0, 256, (120, 160, 3), dtype=np.uint8)
     fast = png.encode_png(image)
-    monkeypatch.setattr(png, "_deflate", zlib)
+    monkeypatch.setattr(vtlog.deflate, "codec", zlib)
     assert png.encode_png(image) == fast
     assert fast == png.encode_png(image.copy())  # deterministic
 

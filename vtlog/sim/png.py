@@ -6,7 +6,7 @@ Written out here because libpng's encoder spent ~60% of its time outside deflate
 21 ms to *store* a 640x480 frame uncompressed (2-core AMD EPYC, OpenCV 5.1), which is most of the
 simulator's time. The filter is vectorised (a PNG filter reads only raw bytes, so every row is
 done at once) and the Huffman pass is zlib-ng's, whose output is byte for byte the standard
-library's (`zlib` is the fallback where zlib-ng is not installed). Measured on the simulator's own
+library's (`vtlog.deflate`). Measured on the simulator's own
 frames, best of 7 (same machine): 640x480 camera frame 10.5-12.6 ms against OpenCV's 22 ms, 200x150
 GelSight frame 1.4 against 2.0 ms, files 0.2-0.3% smaller (no chunks beyond IHDR, IDAT, IEND),
 the same pixels.
@@ -15,7 +15,6 @@ the same pixels.
 from __future__ import annotations
 
 import struct
-import types
 import zlib
 from typing import Any
 
@@ -23,11 +22,7 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
-_deflate: types.ModuleType
-try:
-    from zlib_ng import zlib_ng as _deflate
-except ImportError:  # pragma: no cover - zlib-ng is a dependency; the standard library writes the same bytes
-    _deflate = zlib
+from vtlog import deflate
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 _AVERAGE_FILTER = 3
@@ -75,7 +70,8 @@ def encode_png(image: npt.NDArray[Any], *, bgr: bool = True) -> bytes:
     if bgr and channels >= 3:  # OpenCV's conversion: ~40x numpy's fancy indexing on a 640x480 frame
         image = cv2.cvtColor(image, cv2.COLOR_BGR2RGB if channels == 3 else cv2.COLOR_BGRA2RGBA)
     rows = np.ascontiguousarray(image).reshape(height, width * channels)
-    compressor = _deflate.compressobj(1, _deflate.DEFLATED, 15, _MEM_LEVEL, _deflate.Z_HUFFMAN_ONLY)
+    library = deflate.codec
+    compressor = library.compressobj(1, library.DEFLATED, 15, _MEM_LEVEL, library.Z_HUFFMAN_ONLY)
     scanlines = average_filtered(rows, channels)
     idat = compressor.compress(scanlines) + compressor.flush()
     header = struct.pack(">IIBBBBB", width, height, 8, _COLOUR_TYPES[channels], 0, 0, 0)
