@@ -136,6 +136,21 @@ def torch_threads(threads: int | None = None) -> Iterator[None]:
         torch.set_num_threads(previous)
 
 
+@contextmanager
+def single_threaded_opencv() -> Iterator[None]:
+    """OpenCV single-threaded while a pool of worker processes runs: each worker already owns a
+    core, and OpenCV's own thread pool on top oversubscribes them. Set in the parent before the
+    fork: calling cv2.setNumThreads in a forked child whose parent had used the pool deadlocks."""
+    import cv2  # not at module level: most users of this module decode nothing
+
+    previous = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    try:
+        yield
+    finally:
+        cv2.setNumThreads(previous)
+
+
 def decision_threads(idle: float | None = None) -> int:
     """Intra-op threads for a latency-bound decision: `default_threads`, no more than the CPUs
     idle right now (at least 1). A thread more than the idle CPUs makes every OpenMP barrier wait

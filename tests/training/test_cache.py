@@ -12,8 +12,10 @@ from torch.utils.data import DataLoader
 
 import vtlog.training.datasets
 from vtlog.episode import Episode
+from vtlog.errors import VtlogError
 from vtlog.inputs.model_inputs import read_grasp_inputs
-from vtlog.training.datasets import FrameCache, GraspDataset, list_episodes, task_records
+from vtlog.training.cache import FrameCache
+from vtlog.training.datasets import GraspDataset, fill_cache, list_episodes, task_records
 
 
 def dataset(folder: Path, cache: Path) -> GraspDataset:
@@ -68,3 +70,24 @@ def test_a_rewritten_episode_misses_the_cache(grasp_folder: Path, tmp_path: Path
     os.utime(path, ns=(stat.st_atime_ns, stat.st_mtime_ns + 1_000_000_000))
     ds[0]
     assert ds.decodes == 2
+
+
+def test_filling_the_cache_in_processes_stores_what_decoding_gives(
+    grasp_folder: Path, tmp_path: Path
+) -> None:
+    """`fill_cache` decodes in forked processes; the training process then decodes nothing and
+    reads exactly what it would have decoded itself. A damaged episode is left for it to report."""
+    filled = dataset(grasp_folder, tmp_path / "filled")
+    serial = dataset(grasp_folder, tmp_path / "serial")
+    one_job = dataset(grasp_folder, tmp_path / "one")
+    (grasp_folder / "ep1.mcap").write_bytes((grasp_folder / "ep1.mcap").read_bytes()[:4000])  # cut short
+    assert filled.uncached() == [0, 1, 2]
+    assert fill_cache(filled, jobs=2) == 2
+    assert filled.uncached() == [1] and filled.decodes == 0  # the work happened in the workers
+    for index in (0, 2):
+        ours, theirs = filled.arrays(index), serial.arrays(index)
+        assert ours.keys() == theirs.keys() and all(np.array_equal(ours[k], theirs[k]) for k in ours)
+    assert filled.decodes == 0 and serial.decodes == 2
+    with pytest.raises(VtlogError, match=r"ep1\.mcap"):
+        filled.arrays(1)  # the training process meets the damaged file and names it
+    assert fill_cache(one_job, jobs=1) == 0 and one_job.uncached() == [0, 1, 2]  # one job: nothing to gain

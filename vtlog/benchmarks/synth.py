@@ -18,8 +18,9 @@ from pathlib import Path
 import numpy as np
 import numpy.typing as npt
 
+from vtlog.runtime import single_threaded_opencv
 from vtlog.sim import fruit_writer, slip_writer
-from vtlog.sim.common import single_threaded_opencv, write_image
+from vtlog.sim.common import write_image
 from vtlog.sim.errors import SimulatorError
 from vtlog.sim.grasp import Scene, lift_window_states
 from vtlog.sim.lanes import map_in_lanes

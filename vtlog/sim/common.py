@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import contextlib
-from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -18,19 +16,6 @@ from vtlog.sim.png import encode_png
 JPEG_QUALITY = 95
 """As the real Li et al. frames: their quantisation tables are the IJG tables at quality 95
 (luma 2, 1, 1, 2, 2, 4, 5, 6, ...), 4:2:0 chroma subsampling (OpenCV's default too)."""
-
-
-@contextlib.contextmanager
-def single_threaded_opencv() -> Iterator[None]:
-    """OpenCV single-threaded while a pool of worker processes runs: each worker already owns a
-    core, and OpenCV's own thread pool on top oversubscribes them. Set in the parent before the
-    fork: calling cv2.setNumThreads in a forked child whose parent had used the pool deadlocks."""
-    previous = cv2.getNumThreads()
-    cv2.setNumThreads(1)
-    try:
-        yield
-    finally:
-        cv2.setNumThreads(previous)
 
 
 def stream_rng(seed: int, *keys: int) -> np.random.Generator:

@@ -25,8 +25,9 @@ from vtlog.atomic import is_stale, staging_path_for
 from vtlog.episode.contract import TRUTH_FILE
 from vtlog.errors import OverwriteError
 from vtlog.executors.choice import LOCAL, ExecutorChoice
+from vtlog.runtime import single_threaded_opencv
 from vtlog.sim import fruit_writer, rosbag_writer, slip_writer
-from vtlog.sim.common import JobResult, single_threaded_opencv
+from vtlog.sim.common import JobResult
 from vtlog.sim.errors import SimulatorError
 from vtlog.sim.lanes import map_in_lanes
 from vtlog.sim.objects import FRUITS, RIGID, object_class

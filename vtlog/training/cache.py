@@ -43,6 +43,10 @@ class FrameCache:
         identity = json.dumps([str(path.resolve()), stat.st_size, stat.st_mtime_ns, selection, CACHE_VERSION])
         return hashlib.sha256(identity.encode()).hexdigest()[:32]
 
+    def has(self, path: Path, selection: str) -> bool:
+        """Whether (path, selection) has an entry (a damaged one is found out when read)."""
+        return (self.directory / f"{self.key(path, selection)}.npz").is_file()
+
     def get_or_compute(
         self, path: Path, selection: str, compute: Callable[[], dict[str, np.ndarray]]
     ) -> dict[str, np.ndarray]:

@@ -10,7 +10,9 @@ reader sees either nothing or a whole entry.
 
 from __future__ import annotations
 
+import multiprocessing
 from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -18,6 +20,7 @@ from typing import Any
 import numpy as np
 import torch
 from torch.utils.data import Dataset
+from tqdm import tqdm
 
 from vtlog.episode import Episode, contract, find_episode_files, read_manifest
 from vtlog.inputs.frames import SLIP_SIZE, SLIP_WINDOW, load_slip_sequences
@@ -28,6 +31,7 @@ from vtlog.models.presets import (
     TACTILE_GRASP_GEOMETRY,
     VISUAL_GEOMETRY,
 )
+from vtlog.runtime import single_threaded_opencv
 from vtlog.training.cache import FrameCache
 from vtlog.training.errors import DatasetError
 from vtlog.training.tasks import TASKS, Task
@@ -187,6 +191,62 @@ class _EpisodeDataset(Dataset[dict[str, torch.Tensor]]):
         """The target class index of every sample, in order (no episode is read)."""
         raise NotImplementedError
 
+    def uncached(self) -> list[int]:
+        """The samples the cache has no entry for (all of them without a cache)."""
+        if self.cache is None:
+            return list(range(len(self)))
+        selection = self._selection()
+        return [i for i, r in enumerate(self.records) if not self.cache.has(r.path, selection)]
+
+
+_FILLING: _EpisodeDataset | None = None
+"""The dataset a forked cache-filling worker decodes from (inherited, not pickled)."""
+
+
+def _fill_one(index: int) -> bool:
+    assert _FILLING is not None
+    try:
+        _FILLING.arrays(index)
+    except Exception:
+        return False
+    return True
+
+
+def fill_cache(dataset: _EpisodeDataset, jobs: int, progress: bool = False) -> int:
+    """Decode the samples the dataset's disk cache lacks into it, in `jobs` forked processes, so
+    the first epoch only reads entries; returns how many were decoded. Frame decoding is one core's
+    work per episode (0.3-0.4 s of PNG decoding on a 2-core EPYC), so this halves that wait on 2
+    idle cores, where training's own first pass would decode them one after another. A sample that
+    fails is left for the training process to decode and report. Nothing is done with fewer than 2
+    jobs or 2 samples, without a cache, or where processes cannot be forked."""
+    global _FILLING
+    missing = dataset.uncached() if dataset.cache is not None else []
+    if jobs < 2 or len(missing) < 2 or "fork" not in multiprocessing.get_all_start_methods():
+        return 0
+    _FILLING = dataset
+    decoded = 0
+    try:
+        # OpenCV's thread pool off across the fork: a forked child using its parent's pool deadlocks.
+        with (
+            single_threaded_opencv(),
+            ProcessPoolExecutor(
+                min(jobs, len(missing)), mp_context=multiprocessing.get_context("fork")
+            ) as pool,
+        ):
+            results = pool.map(_fill_one, missing)
+            for ok in tqdm(
+                results,
+                total=len(missing),
+                desc="decoding frames",
+                disable=not progress,
+                leave=False,
+                unit="episode",
+            ):
+                decoded += int(ok)
+    finally:
+        _FILLING = None
+    return decoded
+
 
 class GraspDataset(_EpisodeDataset):
     """Grasp episodes -> dict(pinch_visual, pinch_tactile, slide_visual, slide_tactile: uint8
@@ -325,6 +385,7 @@ __all__ = [
     "SlipDataset",
     "Task",
     "build_dataset",
+    "fill_cache",
     "list_episodes",
     "object_classes_of",
     "task_records",

@@ -20,12 +20,14 @@ from vtlog.errors import VtlogError
 from vtlog.models.checkpoint import CONFIG_NAME, Model, load_checkpoint, read_checkpoint_config
 from vtlog.models.errors import CheckpointError
 from vtlog.models.grasp_model import GraspOutcomeModel
+from vtlog.runtime import default_threads
 from vtlog.training.cache import FrameCache, default_cache_dir
 from vtlog.training.datasets import (
     GraspDataset,
     SlipDataset,
     Task,
     build_dataset,
+    fill_cache,
     list_episodes,
     task_records,
 )
@@ -200,6 +202,7 @@ def evaluate_checkpoint(
         dataset.records = [r for r in dataset.records if r.object_class in object_classes]
         if not dataset.records:
             raise VtlogError(f"no episodes of the classes {', '.join(object_classes)} to score", path=data)
+    fill_cache(dataset, default_threads())
     predictions, targets, loss = evaluate_model(
         model, dataset, batch_size=batch_size, device=device, workers=workers
     )

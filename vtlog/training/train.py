@@ -53,7 +53,7 @@ from vtlog.policies.baselines import Baselines, LabelledGrasp, learn_baselines
 from vtlog.policies.feature_readout import FeatureReadout
 from vtlog.policies.tactile import MIN_TACTILE_LABELS, fit_tactile_readout, tactile_features
 from vtlog.replay.rules import parse_thresholds
-from vtlog.runtime import torch_threads, tune_allocator
+from vtlog.runtime import default_threads, torch_threads, tune_allocator
 from vtlog.training.cache import FrameCache, default_cache_dir
 from vtlog.training.datasets import (
     EpisodeRecord,
@@ -61,6 +61,7 @@ from vtlog.training.datasets import (
     SlipDataset,
     Task,
     build_dataset,
+    fill_cache,
     list_episodes,
     object_classes_of,
     task_records,
@@ -898,6 +899,13 @@ def _train(config: TrainConfig, echo: Callable[[str], None]) -> TrainResult:
 
         results = train_splits_on_ray(config, splits, object_classes, folders, echo)
     else:
+        # Every episode decoded once, on the idle cores at once (the first epoch then only reads).
+        decode_jobs = config.threads or default_threads()
+        fill_cache(
+            build_dataset(config.task, records, object_classes=object_classes, cache=cache),
+            decode_jobs,
+            config.progress,
+        )
         results = [
             train_split(config, split, index, folder, object_classes, cache, echo)
             for index, (split, folder) in enumerate(zip(splits, folders, strict=True))
