@@ -4,13 +4,19 @@ from __future__ import annotations
 
 import ctypes
 import ctypes.util
+import multiprocessing
 import os
 import signal
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import ProcessPoolExecutor
 from contextlib import contextmanager
 from functools import cache
 from pathlib import Path
+from typing import TypeVar
+
+_Item = TypeVar("_Item")
+_Result = TypeVar("_Result")
 
 # glibc mallopt parameters: keep freed activation buffers instead of returning them to the OS,
 # so a forward pass does not page-fault its buffers in again every time (docs/performance.md).
@@ -149,6 +155,24 @@ def single_threaded_opencv() -> Iterator[None]:
         yield
     finally:
         cv2.setNumThreads(previous)
+
+
+def forked_map(
+    function: Callable[[_Item], _Result], items: Sequence[_Item], jobs: int
+) -> list[_Result] | None:
+    """`function` (a module-level one) over `items` in `jobs` forked processes, results in order;
+    OpenCV single-threaded across the fork. None where that cannot help (fewer than 2 jobs or 2
+    items) or cannot be done (no fork on this platform): the caller then does the work itself.
+    Forked workers inherit the caller's state, so `function` may read module globals set before
+    the call; it should catch its own errors (an exception raised in a worker loses its type)."""
+    if jobs < 2 or len(items) < 2 or "fork" not in multiprocessing.get_all_start_methods():
+        return None
+    # OpenCV's thread pool off across the fork: a forked child using its parent's pool deadlocks.
+    with (
+        single_threaded_opencv(),
+        ProcessPoolExecutor(min(jobs, len(items)), mp_context=multiprocessing.get_context("fork")) as pool,
+    ):
+        return list(pool.map(function, items))
 
 
 def decision_threads(idle: float | None = None) -> int:

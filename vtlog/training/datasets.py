@@ -10,9 +10,7 @@ reader sees either nothing or a whole entry.
 
 from __future__ import annotations
 
-import multiprocessing
 from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -20,7 +18,6 @@ from typing import Any
 import numpy as np
 import torch
 from torch.utils.data import Dataset
-from tqdm import tqdm
 
 from vtlog.episode import Episode, contract, find_episode_files, read_manifest
 from vtlog.inputs.frames import SLIP_SIZE, SLIP_WINDOW, load_slip_sequences
@@ -31,7 +28,7 @@ from vtlog.models.presets import (
     TACTILE_GRASP_GEOMETRY,
     VISUAL_GEOMETRY,
 )
-from vtlog.runtime import single_threaded_opencv
+from vtlog.runtime import forked_map
 from vtlog.training.cache import FrameCache
 from vtlog.training.errors import DatasetError
 from vtlog.training.tasks import TASKS, Task
@@ -207,12 +204,12 @@ def _fill_one(index: int) -> bool:
     assert _FILLING is not None
     try:
         _FILLING.arrays(index)
-    except Exception:
+    except Exception:  # left uncached: the training process decodes it and reports the error
         return False
     return True
 
 
-def fill_cache(dataset: _EpisodeDataset, jobs: int, progress: bool = False) -> int:
+def fill_cache(dataset: _EpisodeDataset, jobs: int) -> int:
     """Decode the samples the dataset's disk cache lacks into it, in `jobs` forked processes, so
     the first epoch only reads entries; returns how many were decoded. Frame decoding is one core's
     work per episode (0.3-0.4 s of PNG decoding on a 2-core EPYC), so this halves that wait on 2
@@ -221,31 +218,12 @@ def fill_cache(dataset: _EpisodeDataset, jobs: int, progress: bool = False) -> i
     jobs or 2 samples, without a cache, or where processes cannot be forked."""
     global _FILLING
     missing = dataset.uncached() if dataset.cache is not None else []
-    if jobs < 2 or len(missing) < 2 or "fork" not in multiprocessing.get_all_start_methods():
-        return 0
     _FILLING = dataset
-    decoded = 0
     try:
-        # OpenCV's thread pool off across the fork: a forked child using its parent's pool deadlocks.
-        with (
-            single_threaded_opencv(),
-            ProcessPoolExecutor(
-                min(jobs, len(missing)), mp_context=multiprocessing.get_context("fork")
-            ) as pool,
-        ):
-            results = pool.map(_fill_one, missing)
-            for ok in tqdm(
-                results,
-                total=len(missing),
-                desc="decoding frames",
-                disable=not progress,
-                leave=False,
-                unit="episode",
-            ):
-                decoded += int(ok)
+        done = forked_map(_fill_one, missing, jobs)
     finally:
         _FILLING = None
-    return decoded
+    return sum(done) if done else 0
 
 
 class GraspDataset(_EpisodeDataset):

@@ -53,7 +53,7 @@ from vtlog.policies.baselines import Baselines, LabelledGrasp, learn_baselines
 from vtlog.policies.feature_readout import FeatureReadout
 from vtlog.policies.tactile import MIN_TACTILE_LABELS, fit_tactile_readout, tactile_features
 from vtlog.replay.rules import parse_thresholds
-from vtlog.runtime import default_threads, torch_threads, tune_allocator
+from vtlog.runtime import default_threads, forked_map, torch_threads, tune_allocator
 from vtlog.training.cache import FrameCache, default_cache_dir
 from vtlog.training.datasets import (
     EpisodeRecord,
@@ -664,15 +664,34 @@ def training_baselines(records: Sequence[EpisodeRecord]) -> Baselines:
     return learn_baselines(labels, parse_thresholds(contract.DEFAULT_THRESHOLDS))
 
 
+_FAILED = "failed"
+"""What a worker hands back for a grasp whose features it could not read."""
+
+
+def _tactile_features_or_failure(path: Path) -> list[float] | str | None:
+    try:
+        return tactile_features(Episode.open(path))
+    except Exception:  # read again in the training process, which reports it naming the file
+        return _FAILED
+
+
 def training_tactile_readout(
     records: Sequence[EpisodeRecord], progress: bool = False
 ) -> FeatureReadout | None:
     """The tactile readout (vtlog.policies.tactile) fitted to a split's training labels; None when
     too few of them have the feature. Reads each grasp's pinch frames (about 0.1 s a grasp)."""
     labelled = [r for r in records if r.force_threshold is not None and r.outcome is not None]
-    bar = tqdm(labelled, desc="tactile readout", disable=not progress, leave=False, unit="grasp")
+    # The grasps' GelSight frames decoded on the idle cores at once; any that failed there (and
+    # all of them where processes cannot be forked) are read here, where an error names its file.
+    found = forked_map(_tactile_features_or_failure, [r.path for r in labelled], default_threads())
+    features: list[list[float] | None] = []
+    for index, record in enumerate(
+        tqdm(labelled, desc="tactile readout", disable=not progress, leave=False, unit="grasp")
+    ):
+        result = found[index] if found is not None else _FAILED
+        features.append(tactile_features(Episode.open(record.path)) if isinstance(result, str) else result)
     return fit_tactile_readout(
-        [tactile_features(Episode.open(r.path)) for r in bar],
+        features,
         [float(r.force_threshold or 0.0) for r in labelled],
         [int(r.outcome or 0) for r in labelled],
     )
@@ -902,9 +921,7 @@ def _train(config: TrainConfig, echo: Callable[[str], None]) -> TrainResult:
         # Every episode decoded once, on the idle cores at once (the first epoch then only reads).
         decode_jobs = config.threads or default_threads()
         fill_cache(
-            build_dataset(config.task, records, object_classes=object_classes, cache=cache),
-            decode_jobs,
-            config.progress,
+            build_dataset(config.task, records, object_classes=object_classes, cache=cache), decode_jobs
         )
         results = [
             train_split(config, split, index, folder, object_classes, cache, echo)
