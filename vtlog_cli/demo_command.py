@@ -27,7 +27,11 @@ def _pct(value: float | None) -> str:
 )
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option(
-    "--jobs", type=int, default=2, show_default=True, help="Worker processes for simulation and conversion."
+    "--jobs",
+    type=int,
+    default=2,
+    show_default=True,
+    help="Worker processes for simulation, conversion and replay.",
 )
 @click.option("--force", is_flag=True, help="Replace OUTPUT if it is not empty.")
 @click.option(

@@ -42,12 +42,15 @@ class DemoPlan:
 
     @classmethod
     def for_mode(cls, quick: bool) -> DemoPlan:
+        # Both train the `tiny` ViViT (`vtlog bench learn`'s model): the default decision, the
+        # tactile rule, and both baselines do not depend on the network's size, and the `small`
+        # preset made the full run's training 4x as long (21-23 s an epoch on a 2-core EPYC at
+        # 63.5 GFLOP/s), over the 10-minute aim. lr 1e-3: at 3e-3 with the object-class loss the
+        # quick run's validation accuracy swung between 0.22 and 0.44 (docs/experiments.md).
         if quick:
-            # lr 1e-3 as the full run: at 3e-3 with the object-class loss the validation accuracy
-            # swung between 0.22 and 0.44 over the last epochs (one run each, docs/experiments.md)
-            return cls(fruit_episodes=36, unseen_episodes=6, bag_grasps=2, preset="tiny", epochs=24, lr=1e-3, noise_episodes=2,
+            return cls(fruit_episodes=36, unseen_episodes=6, bag_grasps=2, preset="tiny", epochs=12, lr=1e-3, noise_episodes=2,
                        noise_repeats=3, attention_episodes=1)  # fmt: skip
-        return cls(fruit_episodes=70, unseen_episodes=10, bag_grasps=3, preset="small", epochs=20, lr=1e-3, noise_episodes=6,
+        return cls(fruit_episodes=70, unseen_episodes=10, bag_grasps=3, preset="tiny", epochs=24, lr=1e-3, noise_episodes=6,
                    noise_repeats=10, attention_episodes=2)  # fmt: skip
 
 

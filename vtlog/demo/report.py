@@ -82,7 +82,8 @@ def report_markdown(result: DemoResult, plan: DemoPlan, quick: bool) -> str:
         "## Decision latency",
         "",
         f"Median {f['median_decision_latency_ms']:.1f} ms per decision (embed the four sequences once, "
-        "score the 13 candidates 4..16 px in one head call), on this machine's CPU.",
+        f"score the 13 candidates 4..16 px in one head call), on this machine's CPU"
+        + (f", replayed in {f['replay_processes']} processes." if f.get("replay_processes", 1) > 1 else "."),
         "",
         "## Noise sensitivity",
         "",

@@ -106,7 +106,7 @@ def _train(
 
 
 def _replay(
-    result: DemoResult, checkpoint: Path, held_out: list[Path], others: list[Path], progress: bool
+    result: DemoResult, checkpoint: Path, held_out: list[Path], others: list[Path], jobs: int, progress: bool
 ) -> tuple[ReplayResult, ReplaySummary]:
     replay_dir = result.out_dir / "replay"
     episodes = [*held_out, *others]
@@ -114,7 +114,7 @@ def _replay(
     # (~21 MB a fruit episode), and the report lists every decision without them.
     replay = replay_episodes(episodes, model=str(checkpoint), out_dir=replay_dir,
                              thresholds=parse_thresholds(contract.DEFAULT_THRESHOLDS), rule=DEFAULT_RULE,
-                             progress=progress, copies=episodes[:REPLAY_COPIES])  # fmt: skip
+                             progress=progress, copies=episodes[:REPLAY_COPIES], jobs=jobs)  # fmt: skip
     summary = write_report(replay, replay_dir)
     result.plots.append(
         plot_threshold_histogram(load_chosen_thresholds(replay_dir), replay_dir / "thresholds.png")
@@ -210,13 +210,16 @@ def run_demo(
     test_names = read_checkpoint_config(checkpoint).training.get("test_episodes", [])
     held_out = [fruit_episodes / name for name in test_names]
     others = [f.path for f in find_episode_files([unseen_dir, episodes_dir / sources.bags.out_dir.name])]
-    replay, summary = _replay(result, checkpoint, held_out, others, progress)
+    # In `jobs` processes: decoding each episode's frames is most of a replay, one core's work
+    # (17 quick-demo episodes: 10.1-11.4 s in one process, 5.1-6.2 s in two; same decisions).
+    replay, summary = _replay(result, checkpoint, held_out, others, jobs, progress)
     done()
 
     noise = _analyses(result, plan, checkpoint, held_out, replay, seed, progress, echo)
     result.figures = _figures(
         trained, seen_accuracy, unseen_accuracy, summary, replay, noise, time.perf_counter() - started
     )
+    result.figures["replay_processes"] = jobs
     groups = seen_and_unseen(replay.episodes, {str(path) for path in held_out})
     result.figures["policies"] = group_policy_scores(replay, groups, load_truth(replay.episodes))
     write_text_atomic(result.report, report_markdown(result, plan, quick))
