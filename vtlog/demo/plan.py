@@ -45,10 +45,13 @@ class DemoPlan:
         # Both train the `tiny` ViViT (`vtlog bench learn`'s model): the default decision, the
         # tactile rule, and both baselines do not depend on the network's size, and the `small`
         # preset made the full run's training 4x as long (21-23 s an epoch on a 2-core EPYC at
-        # 63.5 GFLOP/s), over the 10-minute aim. lr 1e-3: at 3e-3 with the object-class loss the
-        # quick run's validation accuracy swung between 0.22 and 0.44 (docs/experiments.md).
+        # 63.5 GFLOP/s), over the 10-minute aim. The full run at lr 1e-3: at 3e-3 with the
+        # object-class loss the quick run's validation accuracy swung between 0.22 and 0.44
+        # (docs/experiments.md). The quick run has 8 epochs to stay under 2 minutes on that
+        # machine; at 1e-3 its training accuracy stayed at the majority class's until epoch 11,
+        # at 2e-3 it leaves it at epoch 8.
         if quick:
-            return cls(fruit_episodes=36, unseen_episodes=6, bag_grasps=2, preset="tiny", epochs=12, lr=1e-3, noise_episodes=2,
+            return cls(fruit_episodes=36, unseen_episodes=6, bag_grasps=2, preset="tiny", epochs=8, lr=2e-3, noise_episodes=2,
                        noise_repeats=3, attention_episodes=1)  # fmt: skip
         return cls(fruit_episodes=70, unseen_episodes=10, bag_grasps=3, preset="tiny", epochs=24, lr=1e-3, noise_episodes=6,
                    noise_repeats=10, attention_episodes=2)  # fmt: skip
