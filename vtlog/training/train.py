@@ -639,14 +639,23 @@ def _training_info(
         "train_episodes": len(split.train),
         "val_episodes": len(split.val),
         "test_episodes": [_relative(r, config.data_dir) for r in split.test],
-        **(_learned_from_labels(split.train, config.progress) if config.task == "grasp" else {}),
+        # On Ray the split runs in a Ray worker, which must not fork: its features are read in it.
+        **(
+            _learned_from_labels(
+                split.train, config.progress, 1 if config.executor.is_ray else default_threads()
+            )
+            if config.task == "grasp"
+            else {}
+        ),
     }
 
 
-def _learned_from_labels(records: Sequence[EpisodeRecord], progress: bool = False) -> dict[str, Any]:
+def _learned_from_labels(
+    records: Sequence[EpisodeRecord], progress: bool = False, jobs: int = 1
+) -> dict[str, Any]:
     """What a grasp checkpoint keeps beside its weights for replay: the baselines, and the
     tactile readout where enough training grasps have GelSight frames in a pinch."""
-    readout = training_tactile_readout(records, progress)
+    readout = training_tactile_readout(records, progress, jobs)
     return {
         "baselines": training_baselines(records).to_json(),
         **({"tactile_readout": readout.to_json()} if readout is not None else {}),
@@ -676,14 +685,15 @@ def _tactile_features_or_failure(path: Path) -> list[float] | str | None:
 
 
 def training_tactile_readout(
-    records: Sequence[EpisodeRecord], progress: bool = False
+    records: Sequence[EpisodeRecord], progress: bool = False, jobs: int = 1
 ) -> FeatureReadout | None:
     """The tactile readout (vtlog.policies.tactile) fitted to a split's training labels; None when
-    too few of them have the feature. Reads each grasp's pinch frames (about 0.1 s a grasp)."""
+    too few of them have the feature. Reads each grasp's pinch frames (about 0.1 s a grasp), in
+    `jobs` forked processes."""
     labelled = [r for r in records if r.force_threshold is not None and r.outcome is not None]
     # The grasps' GelSight frames decoded on the idle cores at once; any that failed there (and
     # all of them where processes cannot be forked) are read here, where an error names its file.
-    found = forked_map(_tactile_features_or_failure, [r.path for r in labelled], default_threads())
+    found = forked_map(_tactile_features_or_failure, [r.path for r in labelled], jobs)
     features: list[list[float] | None] = []
     for index, record in enumerate(
         tqdm(labelled, desc="tactile readout", disable=not progress, leave=False, unit="grasp")
