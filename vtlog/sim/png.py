@@ -2,14 +2,14 @@
 
 The same choice OpenCV was given before (`IMWRITE_PNG_STRATEGY_HUFFMAN_ONLY` with
 `IMWRITE_PNG_FILTER_AVG`): the frames' sensor noise leaves deflate's string matching little to find.
-Written out here because libpng's encoder spent ~60% of its time outside deflate: OpenCV took
-21 ms to *store* a 640x480 frame uncompressed (2-core AMD EPYC, OpenCV 5.1), which is most of the
-simulator's time. The filter is vectorised (a PNG filter reads only raw bytes, so every row is
-done at once) and the Huffman pass is zlib-ng's, whose output is byte for byte the standard
-library's (`vtlog.deflate`). Measured on the simulator's own
-frames, best of 7 (same machine): 640x480 camera frame 10.5-12.6 ms against OpenCV's 22 ms, 200x150
-GelSight frame 1.4 against 2.0 ms, files 0.2-0.3% smaller (no chunks beyond IHDR, IDAT, IEND),
-the same pixels.
+Written out here because the Huffman pass was most of the time and OpenCV cannot be given a
+faster one: on a 2-core AMD EPYC (OpenCV 5.1) a 640x480 frame took 22-25 ms in `cv2.imencode`, the
+standard zlib's Huffman pass alone 21-24 ms, zlib-ng's 8-10 ms. The filter is vectorised (a PNG
+filter reads only raw bytes, so every row is done at once, 2 ms) and the Huffman pass is
+zlib-ng's, whose output is byte for byte the standard
+library's (`vtlog.deflate`). Measured on the same machine: 6 simulated fruit grasps (720 frames)
+took 6.45 s against 11.08 s with OpenCV's encoder, one core; the same pixels, files 0.27% smaller
+(no chunks beyond IHDR, IDAT and IEND).
 """
 
 from __future__ import annotations
