@@ -23,7 +23,7 @@ import contextlib
 import copy
 import functools
 import weakref
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
@@ -37,6 +37,7 @@ from vtlog.models.errors import ModelInputError
 from vtlog.models.grasp_model import GraspOutcomeModel, pinch_and_slide
 from vtlog.models.precision import Precision
 from vtlog.models.vivit import FactorisedBlock, ViViTEncoder
+from vtlog.runtime import torch_threads
 
 PRECISIONS: tuple[Precision, ...] = ("fp32", "bf16")
 _DTYPES: dict[Precision, torch.dtype] = {"fp32": torch.float32, "bf16": torch.bfloat16}
@@ -199,17 +200,6 @@ def _onednn_linear_gelu_works() -> bool:
         return False
 
 
-@contextlib.contextmanager
-def _one_thread() -> Iterator[None]:
-    """torch's intra-op threads set to one for the block, restored after."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(threads)
-
-
 def _record_moments(encoder: ViViTEncoder, calibration: Sequence[Tensor]) -> list[_BlockMoments]:
     """Every block's matmul-input moments over an fp32 pass on the calibration frames."""
     reference = _FastViViT(encoder, torch.float32)
@@ -232,7 +222,7 @@ class _FastViViT(nn.Module):
         # Calibration on one thread: the rounding is discontinuous, so the last bits of its sums
         # must not depend on how many threads added them (replay workers run with fewer threads
         # than a single process, and must round alike).
-        with _one_thread() if calibrate else contextlib.nullcontext():
+        with torch_threads(1) if calibrate else contextlib.nullcontext():
             self._build(encoder, dtype, _record_moments(encoder, calibration) if calibrate else None)
 
     def _build(self, encoder: ViViTEncoder, dtype: torch.dtype, moments: list[_BlockMoments] | None) -> None:
@@ -387,7 +377,7 @@ class InferenceModel:
             # bf16 encoders are bound by their many small element-wise ops, which split poorly
             # over threads: the two encoders side by side, one thread each, finish sooner
             # (fp32 is matmul-bound and better served by intra-op threads).
-            with _one_thread():
+            with torch_threads(1):
                 other = self._helper().submit(self._encode, *work[1])
                 embeddings = [self._encode(*work[0]), other.result()]
         else:
