@@ -23,7 +23,9 @@ def _pct(value: float | None) -> str:
     help="Folder for everything the demo writes.",
 )
 @click.option(
-    "--quick", is_flag=True, help="A smaller run (under 2 minutes on 2 cores); figures are noisier."
+    "--quick",
+    is_flag=True,
+    help="A smaller run: 36 fruit grasps with 320x240 camera frames, 8 epochs (about 2 minutes on 2 cores); figures are noisier.",
 )
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option(

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import click
 
-from vtlog.sim.writer import BAG_FORMATS, KINDS, STORAGES, TACTILE_RENDERERS, TAXIM_SENSORS
+from vtlog.sim.writer import BAG_FORMATS, CAMERA_REDUCTIONS, KINDS, STORAGES, TACTILE_RENDERERS, TAXIM_SENSORS
 from vtlog_cli.executor_options import executor_choice, executor_options
 
 
@@ -38,11 +38,16 @@ from vtlog_cli.executor_options import executor_choice, executor_options
     "--taxim-sensor", type=click.Choice(TAXIM_SENSORS), default="gelsight", show_default=True,
     help="taxim's calibration: its GelSight (domed gel) or GelSight Mini.",
 )  # fmt: skip
+@click.option(
+    "--camera-reduction", type=click.Choice([str(n) for n in CAMERA_REDUCTIONS]), default="1", show_default=True,
+    help="fruit kind: RealSense frames at 1/N of 640x480 (2: 320x240, 4: 160x120, the models' input); less to encode and store.",
+)  # fmt: skip
 @click.option("--force", is_flag=True, help="Replace a non-empty output folder.")
 @executor_options
 def synth(
     kind: str, out_dir: str, episodes: int, classes: tuple[str, ...], seed: int, jobs: int, storage: str, bag_format: str,
-    tactile_renderer: str, taxim_sensor: str, force: bool, executor: str, ray_address: str | None,
+    tactile_renderer: str, taxim_sensor: str, camera_reduction: str, force: bool, executor: str,
+    ray_address: str | None,
 ) -> None:  # fmt: skip
     """Simulate grasps and write them as a fruit, slip or rosbag dataset (+ vtlog_truth.json)."""
     from vtlog.sim import synthesize
@@ -52,7 +57,7 @@ def synth(
     report = synthesize(
         kind, out_dir, episodes=episodes, classes=names or None, seed=seed, jobs=jobs, force=force,
         storage=storage, bag_format=bag_format, tactile=TactileOptions(tactile_renderer, taxim_sensor),
-        executor=executor_choice(executor, ray_address),
+        executor=executor_choice(executor, ray_address), camera_reduction=int(camera_reduction),
     )  # fmt: skip
     click.echo(
         f"wrote {report.episodes} {kind} episodes ({report.files} files, {report.bytes / 1e6:.1f} MB) "

@@ -38,6 +38,11 @@ def test_episodes_and_manifest(demo_dir: Path) -> None:
     for path in replayed[:3]:
         assert validate_episode(path).ok
         assert Episode.open(path).decisions()
+    # The quick run's fruit grasps record the camera at 320x240 (the report says so), the bag's at 640x480.
+    fruit = next(e for e in entries if e.object == "kiwi")
+    camera = Episode.open(demo_dir / "episodes" / fruit.path).frames("camera")[0].image()
+    assert camera.shape[:2] == (240, 320)
+    assert "camera frames 320x240" in (demo_dir / "report.md").read_text()
 
 
 def test_report_figures_come_from_this_run_and_beat_chance(demo_dir: Path) -> None:

@@ -77,3 +77,29 @@ def test_a_phase_too_short_for_the_model_window_names_the_stream(tmp_path: Path)
         read_grasp_inputs(Episode.open(path))
     with pytest.raises(EpisodeFileError, match=r"the pinch /realsense/color/image stream has 12 frames"):
         read_grasp_inputs(Episode.open(path), modalities=("visual",))
+
+
+@pytest.mark.parametrize("camera_size", [(160, 120), (320, 240), (640, 480)])
+def test_camera_frames_at_one_two_or_four_times_the_input_size_are_read(
+    tmp_path: Path, camera_size: tuple[int, int]
+) -> None:
+    path = tmp_path / "episode.mcap"
+    write_test_episode(
+        path, frames_per_phase=30, with_depth=False, camera_format="png", camera_size=camera_size
+    )
+    model = build_grasp_model("vivit", "tiny", "visual_tactile")
+    sequence = inputs_for_model(Episode.open(path), model.spec).sequences["pinch_visual"]
+    assert sequence.frames.shape == (8, 120, 160, 3) and sequence.recorded_size == camera_size
+
+
+def test_camera_frames_of_no_whole_multiple_of_the_input_size_are_refused(tmp_path: Path) -> None:
+    path = tmp_path / "episode.mcap"
+    write_test_episode(
+        path, frames_per_phase=30, with_depth=False, camera_format="png", camera_size=(480, 360)
+    )
+    model = build_grasp_model("vivit", "tiny", "visual_tactile")
+    with pytest.raises(
+        CheckpointError,
+        match="camera frames are 480x360 but the checkpoint takes 160x120 or 320x240 or 640x480",
+    ):
+        inputs_for_model(Episode.open(path), model.spec)

@@ -7,8 +7,10 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+import pytest
 
-from vtlog.sim import read_depth_maps, read_truth
+from vtlog.sim import read_depth_maps, read_truth, synthesize
+from vtlog.sim.errors import SimulatorError
 from vtlog.sim.objects import CATALOGUE
 
 
@@ -73,3 +75,33 @@ def test_truth_is_beside_not_inside(fruit_dataset: Path) -> None:
         assert "stiffness" not in labels.read_text()
     document = json.loads((fruit_dataset / "vtlog_truth.json").read_text())
     assert document["format"] == "vtlog-sim-truth"
+
+
+def test_smaller_camera_frames_are_the_full_ones_box_averaged_and_the_rest_is_unchanged(
+    fruit_dataset: Path, tmp_path: Path
+) -> None:
+    small = tmp_path / "fruit"
+    synthesize("fruit", small, episodes=2, seed=0, jobs=1, progress=False, camera_reduction=2)
+    for fruit, sample_dir, status, threshold in _labels(small):
+        assert (fruit, sample_dir, status, threshold) in _labels(fruit_dataset)
+        for action in ("Grasping", "Sliding"):
+            for name in ("frame_0000.png", "frame_0029.png"):
+                full = cv2.imread(str(fruit_dataset / fruit / sample_dir / action / "RealSense" / name))
+                half = cv2.imread(str(small / fruit / sample_dir / action / "RealSense" / name))
+                assert half.shape == (240, 320, 3)
+                assert np.array_equal(half, cv2.resize(full, (320, 240), interpolation=cv2.INTER_AREA))
+                gelsight = [(root / fruit / sample_dir / action / "Gelsight" / name).read_bytes()
+                            for root in (fruit_dataset, small)]  # fmt: skip
+                assert gelsight[0] == gelsight[1]
+
+
+@pytest.mark.parametrize(("kind", "reduction", "message"), [
+    ("fruit", 3, r"camera reduction must be one of 1 \(640x480\), 2 \(320x240\), 4 \(160x120\), got 3"),
+    ("slip", 2, "only the fruit layout can write smaller camera frames; the slip layout's are 640x480"),
+])  # fmt: skip
+def test_a_camera_reduction_the_layout_cannot_take_is_refused(
+    tmp_path: Path, kind: str, reduction: int, message: str
+) -> None:
+    with pytest.raises(SimulatorError, match=message):
+        synthesize(kind, tmp_path / "out", episodes=1, progress=False, camera_reduction=reduction)
+    assert not (tmp_path / "out").exists()

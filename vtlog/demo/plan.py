@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from vtlog.episode import contract
+from vtlog.sim.writer import camera_size_for
 
 if TYPE_CHECKING:
     from vtlog.replay.engine import EpisodeReplay
@@ -39,6 +40,12 @@ class DemoPlan:
     noise_episodes: int
     noise_repeats: int
     attention_episodes: int
+    camera_reduction: int = 1
+    """The fruit grasps' RealSense frames at 1/N of 640x480 (`synthesize`'s `camera_reduction`)."""
+
+    @property
+    def camera_size(self) -> tuple[int, int]:
+        return camera_size_for(self.camera_reduction)
 
     @classmethod
     def for_mode(cls, quick: bool) -> DemoPlan:
@@ -49,10 +56,12 @@ class DemoPlan:
         # object-class loss the quick run's validation accuracy swung between 0.22 and 0.44
         # (docs/experiments.md). The quick run has 8 epochs to stay under 2 minutes on that
         # machine; at 1e-3 its training accuracy stayed at the majority class's until epoch 11,
-        # at 2e-3 it leaves it at epoch 8.
+        # at 2e-3 it leaves it at epoch 8. Its camera frames are 320x240: the PNG work (encode,
+        # the conversion's proof, decoding) is a quarter of a 640x480 frame's (the run's CPU
+        # time 229 s -> 161 s), and the model reads a 160x120 box average of either.
         if quick:
             return cls(fruit_episodes=36, unseen_episodes=6, bag_grasps=2, preset="tiny", epochs=8, lr=2e-3, noise_episodes=2,
-                       noise_repeats=3, attention_episodes=1)  # fmt: skip
+                       noise_repeats=3, attention_episodes=1, camera_reduction=2)  # fmt: skip
         return cls(fruit_episodes=70, unseen_episodes=10, bag_grasps=3, preset="tiny", epochs=24, lr=1e-3, noise_episodes=6,
                    noise_repeats=10, attention_episodes=2)  # fmt: skip
 

@@ -25,7 +25,8 @@ def report_markdown(result: DemoResult, plan: DemoPlan, quick: bool) -> str:
         "# vtlog demo report",
         "",
         f"Mode: {'quick' if quick else 'default'} — {plan.fruit_episodes} simulated grasps of {', '.join(SEEN)} "
-        f"(a quarter held out), {plan.unseen_episodes} of {UNSEEN} (never trained on) and a ROS bag of {plan.bag_grasps} grasps; "
+        f"(a quarter held out), {plan.unseen_episodes} of {UNSEEN} (never trained on), their camera frames "
+        f"{plan.camera_size[0]}x{plan.camera_size[1]}, and a ROS bag of {plan.bag_grasps} grasps; "
         f"a {plan.preset} ViViT trained {f['epochs']} epochs. Whole run: {f['wall_seconds']} s. "
         "All figures below were measured in this run.",
         "",

@@ -70,9 +70,9 @@ class _Sources:
 
 def _simulate(sources: Path, plan: DemoPlan, seed: int, jobs: int, progress: bool) -> _Sources:
     fruit = synthesize("fruit", sources / "fruit", episodes=plan.fruit_episodes, classes=list(SEEN), seed=seed,
-                       jobs=jobs, progress=progress)  # fmt: skip
+                       jobs=jobs, progress=progress, camera_reduction=plan.camera_reduction)  # fmt: skip
     unseen = synthesize("fruit", sources / UNSEEN, episodes=plan.unseen_episodes, classes=[UNSEEN], seed=seed + 1,
-                        jobs=jobs, progress=progress)  # fmt: skip
+                        jobs=jobs, progress=progress, camera_reduction=plan.camera_reduction)  # fmt: skip
     # One ROS 2 bag: the default pair would convert the same grasps twice, and the ROS 1 bag's raw
     # camera frames make its episodes 40 MB each against 7 MB from the ROS 2 bag's JPEGs.
     bags = synthesize("rosbag", sources / "bags", episodes=plan.bag_grasps, classes=list(SEEN), seed=seed + 2,

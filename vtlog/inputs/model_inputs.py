@@ -27,7 +27,9 @@ from vtlog.models.presets import (
 SEQUENCE_NAMES = ("pinch_visual", "pinch_tactile", "slide_visual", "slide_tactile")
 """The four sequences of a grasp, in the order `GraspOutcomeModel.embed` takes them."""
 MODALITY_SENSORS = {"visual": "camera", "tactile": "gelsight"}  # modality -> Episode.frames sensor
-CAMERA_SCALE = 4  # RealSense 640x480 -> 160x120, the reference's 0.25 resize
+CAMERA_SCALES = (1, 2, 4)
+"""Camera frames a model reads: recorded at its input size or 2x or 4x it (the RealSense's 640x480
+-> 160x120 is the reference's 0.25 resize); whole multiples, so INTER_AREA is a box average."""
 EmbedArguments = tuple[torch.Tensor | None, torch.Tensor | None, torch.Tensor | None, torch.Tensor | None]
 
 
@@ -168,10 +170,10 @@ def model_modalities(spec: ModelSpec) -> tuple[str, ...]:
 
 def inputs_for_model(episode: Episode, spec: ModelSpec) -> GraspInputs:
     """The sequences a grasp model of `spec` reads from an episode, at its input sizes. Camera
-    frames may be recorded at the input size or 4x it (the RealSense's 640x480 for 160x120)."""
+    frames may be recorded at the input size or 2x or 4x it (the RealSense's 640x480 for 160x120)."""
     visual, tactile = spec.visual.image_size, spec.tactile.image_size
     accepted = {
-        "visual": [(visual[0] * s, visual[1] * s) for s in (1, CAMERA_SCALE)],
+        "visual": [(visual[0] * s, visual[1] * s) for s in CAMERA_SCALES],
         "tactile": [tactile],
     }
     return read_grasp_inputs(
@@ -184,7 +186,7 @@ def inputs_for_model(episode: Episode, spec: ModelSpec) -> GraspInputs:
 
 
 __all__ = [
-    "CAMERA_SCALE",
+    "CAMERA_SCALES",
     "MODALITY_SENSORS",
     "SEQUENCE_NAMES",
     "GraspInputs",

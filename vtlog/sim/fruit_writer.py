@@ -1,7 +1,7 @@
 """Writer of the fruit grasping dataset layout (``gtlidar-fruit``, datasets.md section 2)::
 
     <root>/<fruit>/labels.txt        "<sample_dir> <status> <threshold>" per line (LF)
-    <root>/<fruit>/<sample_dir>/Grasping/RealSense/frame_0000.png ... frame_0029.png  (640x480)
+    <root>/<fruit>/<sample_dir>/Grasping/RealSense/frame_0000.png ... frame_0029.png  (640x480, or 1/2, 1/4)
     <root>/<fruit>/<sample_dir>/Grasping/Gelsight/frame_0000.png  ...                  (200x150)
     <root>/<fruit>/<sample_dir>/Sliding/{RealSense,Gelsight}/frame_00NN.png
 
@@ -16,6 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import cv2
 import numpy as np
 
 from vtlog.episode.contract import OUTCOMES, TRUTH_ARRAYS
@@ -23,7 +24,13 @@ from vtlog.sim.common import JobResult, stream_rng, write_image
 from vtlog.sim.grasp import RenderedAction, Scene, pinch_states, slide_states
 from vtlog.sim.objects import draw_instance, object_class
 from vtlog.sim.truth import write_npz
-from vtlog.sim.writer import DEFAULT_OPTIONS, DEFAULT_TACTILE, TactileOptions, WriterOptions
+from vtlog.sim.writer import (
+    DEFAULT_OPTIONS,
+    DEFAULT_TACTILE,
+    TactileOptions,
+    WriterOptions,
+    camera_size_for,
+)
 
 KIND_KEY = 1
 SESSIONS = 4
@@ -39,6 +46,7 @@ class FruitJob:
     sample: int
     seed: int
     tactile: TactileOptions = DEFAULT_TACTILE
+    camera_reduction: int = 1
 
     @property
     def sample_dir(self) -> str:
@@ -50,7 +58,9 @@ def plan(
 ) -> list[FruitJob]:
     """Episodes spread round-robin over the classes."""
     return [
-        FruitJob(i, classes[i % len(classes)], i // len(classes), seed, options.tactile)
+        FruitJob(
+            i, classes[i % len(classes)], i // len(classes), seed, options.tactile, options.camera_reduction
+        )
         for i in range(episodes)
     ]
 
@@ -90,6 +100,9 @@ def simulate(job: FruitJob) -> tuple[dict[str, Any], RenderedAction, RenderedAct
 def run(job: FruitJob, root: Path) -> JobResult:
     """Render and write one sample's 120 PNG frames and its depth maps."""
     record, pinch, slide = simulate(job)
+    # Rendered at 640x480 and box-averaged down, so the grasp (its draws and GelSight frames)
+    # is the same at every size; the PNG work of a frame shrinks with its pixels.
+    camera_size = camera_size_for(job.camera_reduction)
     sample_root = root / job.class_name / job.sample_dir
     for action in (pinch, slide):
         base = sample_root / ACTION_DIRS[action.name]
@@ -97,6 +110,8 @@ def run(job: FruitJob, root: Path) -> JobResult:
         (base / "Gelsight").mkdir(parents=True, exist_ok=True)
         for i, (cam, gel) in enumerate(zip(action.camera, action.gelsight, strict=True)):
             name = f"frame_{i:04d}.png"
+            if job.camera_reduction != 1:
+                cam = np.asarray(cv2.resize(cam, camera_size, interpolation=cv2.INTER_AREA), np.uint8)
             write_image(base / "RealSense" / name, cam)
             write_image(base / "Gelsight" / name, gel)
     key = f"{job.class_name}/{job.sample_dir}"

@@ -34,12 +34,14 @@ from vtlog.sim.objects import FRUITS, RIGID, object_class
 from vtlog.sim.taxim_render import calibration_folder
 from vtlog.sim.truth import write_truth
 from vtlog.sim.writer import (
+    CAMERA_REDUCTIONS,
     DEFAULT_TACTILE,
     KINDS,
     TACTILE_RENDERERS,
     DatasetWriter,
     TactileOptions,
     WriterOptions,
+    camera_size_for,
 )
 
 DEFAULT_CLASSES: dict[str, tuple[str, ...]] = {"fruit": FRUITS, "slip": RIGID, "rosbag": FRUITS}
@@ -90,6 +92,16 @@ def _check_out_dir(out: Path, force: bool) -> None:
         raise OverwriteError("folder is not empty; pass --force (force=True) to replace it", path=out)
 
 
+def _check_camera_reduction(kind: str, reduction: int) -> None:
+    if reduction not in CAMERA_REDUCTIONS:
+        choices = ", ".join(f"{n} ({w}x{h})" for n in CAMERA_REDUCTIONS for w, h in [camera_size_for(n)])
+        raise SimulatorError(f"camera reduction must be one of {choices}, got {reduction}")
+    if reduction != 1 and kind != "fruit":
+        raise SimulatorError(
+            f"only the fruit layout can write smaller camera frames; the {kind} layout's are 640x480"
+        )
+
+
 def synthesize(
     kind: str,
     out_dir: str | Path,
@@ -104,6 +116,7 @@ def synthesize(
     bag_format: str = "both",
     tactile: TactileOptions = DEFAULT_TACTILE,
     executor: ExecutorChoice = LOCAL,
+    camera_reduction: int = 1,
 ) -> SynthReport:
     """Synthesize a dataset of ``kind`` ('fruit', 'slip' or 'rosbag') into ``out_dir``.
 
@@ -112,7 +125,9 @@ def synthesize(
     ``storage`` (rosbag only): the ROS 2 bag's storage, "sqlite3" or "mcap"; ``bag_format``
     (rosbag only): "both" (a ROS 1 bag beside the ROS 2 one), "ros1" or "ros2" alone;
     ``tactile``: the GelSight renderer, vtlog's (default, fast) or taxim's with a real sensor's
-    calibration (the `taxim` extra; same grasps, other GelSight pixels). Byte-identical for the same arguments whatever ``jobs`` and ``executor`` are.
+    calibration (the `taxim` extra; same grasps, other GelSight pixels); ``camera_reduction``
+    (fruit only): the RealSense frames written at 1/N of 640x480 (N = 1, 2 or 4; same grasps,
+    a quarter of the PNG work at 2). Byte-identical for the same arguments whatever ``jobs`` and ``executor`` are.
     With ``executor`` ray the plan runs as Ray tasks, one per contiguous batch of jobs (``jobs``
     batches, or two per CPU of the cluster where ``jobs`` is 1), writing into the hidden staging
     folder beside ``out_dir``, which must be on a file system every node sees.
@@ -129,6 +144,7 @@ def synthesize(
     for name in chosen:
         object_class(name)
     check_tactile(tactile)
+    _check_camera_reduction(kind, camera_reduction)
     executor.check_available()
     out = Path(out_dir)
     _check_out_dir(out, force)
@@ -139,7 +155,9 @@ def synthesize(
             list(chosen),
             episodes,
             seed,
-            WriterOptions(storage=storage, bag_format=bag_format, tactile=tactile),
+            WriterOptions(
+                storage=storage, bag_format=bag_format, tactile=tactile, camera_reduction=camera_reduction
+            ),
         )
     )
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -42,6 +42,17 @@ class TactileOptions:
 
 DEFAULT_TACTILE = TactileOptions()
 
+CAMERA_SIZE = (640, 480)
+"""The RealSense colour frames of the fruit dataset (W, H), as the camera renders them."""
+CAMERA_REDUCTIONS = (1, 2, 4)
+"""The fruit writer's camera frames may be written at 1/N of CAMERA_SIZE: whole multiples of the
+models' 160x120 input, so the frames a model reads are the same box average either way."""
+
+
+def camera_size_for(reduction: int) -> tuple[int, int]:
+    """The written camera frame size (W, H) at 1/`reduction` of the RealSense's 640x480."""
+    return CAMERA_SIZE[0] // reduction, CAMERA_SIZE[1] // reduction
+
 
 @dataclass(frozen=True)
 class WriterOptions:
@@ -50,6 +61,7 @@ class WriterOptions:
     storage: str = "sqlite3"  # rosbag: the ROS 2 bag's storage, "sqlite3" or "mcap"
     bag_format: str = "both"  # rosbag: one of BAG_FORMATS
     tactile: TactileOptions = DEFAULT_TACTILE
+    camera_reduction: int = 1  # fruit: camera frames at 1/N of 640x480 (one of CAMERA_REDUCTIONS)
 
 
 DEFAULT_OPTIONS = WriterOptions()
