@@ -73,3 +73,23 @@ def test_cli_synth(tmp_path: Path) -> None:
     assert "not empty" in again.output
     bad = runner.invoke(cli, ["synth", "--kind", "slip", "-o", str(tmp_path / "x"), "--classes", "durian"])
     assert bad.exit_code != 0 and "unknown object class" in bad.output
+
+
+def test_cli_synth_camera_reduction(tmp_path: Path) -> None:
+    runner = CliRunner()
+    out = tmp_path / "small"
+    result = runner.invoke(
+        cli, ["synth", "--kind", "fruit", "-o", str(out), "--episodes", "1", "--camera-reduction", "2"]
+    )
+    assert result.exit_code == 0, result.output
+    frame = next(out.rglob("RealSense/frame_0000.png"))
+    assert frame.read_bytes()[16:24] == (320).to_bytes(4, "big") + (240).to_bytes(
+        4, "big"
+    )  # the PNG header's size
+    refused = runner.invoke(
+        cli, ["synth", "--kind", "slip", "-o", str(tmp_path / "s"), "--camera-reduction", "2"]
+    )
+    assert (
+        refused.exit_code != 0 and "only the fruit layout can write smaller camera frames" in refused.output
+    )
+    assert not (tmp_path / "s").exists()
