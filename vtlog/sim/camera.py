@@ -20,13 +20,13 @@ import numpy.typing as npt
 
 from vtlog.sim.objects import ObjectInstance
 from vtlog.sim.textures import byte_normal_quantiles, surface_texture
+from vtlog.sim.writer import CAMERA_SIZE
 
 ByteImage = npt.NDArray[np.uint8]
 FloatImage = npt.NDArray[np.float32]
 DepthImage = npt.NDArray[np.uint16]
 
-WIDTH = 640
-HEIGHT = 480
+WIDTH, HEIGHT = CAMERA_SIZE
 PX_PER_MM = 2.6
 """Camera pixels per millimetre at the object's distance."""
 OBJECT_DISTANCE_MM = 420.0

@@ -43,7 +43,7 @@ class TactileOptions:
 DEFAULT_TACTILE = TactileOptions()
 
 CAMERA_SIZE = (640, 480)
-"""The RealSense colour frames of the fruit dataset (W, H), as the camera renders them."""
+"""The RealSense colour frames of the fruit dataset (W, H), as `vtlog.sim.camera` renders them."""
 CAMERA_REDUCTIONS = (1, 2, 4)
 """The fruit writer's camera frames may be written at 1/N of CAMERA_SIZE: whole multiples of the
 models' 160x120 input, so the frames a model reads are the same box average either way."""
