@@ -48,7 +48,7 @@ def demo(
     """Simulate, convert, train, replay, test noise, roll out attention, and report."""
     from converters.pipeline import convert_all
     from vtlog.demo.run import run_demo
-    from vtlog.replay.report import policy_summary_line
+    from vtlog.replay.report import paired_summary_line, policy_summary_line
 
     result = run_demo(
         out_dir, convert_all, quick=quick, seed=seed, jobs=jobs, force=force, keep_sources=keep_sources,
@@ -64,6 +64,8 @@ def demo(
     for group, title in (("held_out_seen", "held-out grasps"), ("unseen", f"unseen {f['unseen_class']}")):
         if group in f.get("policies", {}):
             click.echo(f"  {title}: {policy_summary_line(f['policies'][group])}")
+        if group in f.get("paired", {}):
+            click.echo(f"    {paired_summary_line(f['paired'][group])}")
     click.echo(f"episodes: {result.episodes_dir}")
     click.echo(f"plots:    {', '.join(str(p) for p in result.plots)}")
     click.echo("open it:")

@@ -70,6 +70,16 @@ def test_report_figures_come_from_this_run_and_beat_chance(demo_dir: Path) -> No
             assert p["safe"] + p["slip"] + p["damage"] + p["declined"] == p["grasps"] > 0, (group, name)
             assert p["success"] == pytest.approx(p["safe"] / p["grasps"]), (group, name)
             assert f"| {100 * p['success']:.1f}% |" in report, (group, name)  # every figure is in the report
+        # The decision the demo writes against each baseline, grasp by grasp, in the report.
+        paired = figures["paired"][group]
+        assert paired["rule"] == "tactile" and set(paired["against"]) == {"fixed", "per_class"}
+        for baseline, c in paired["against"].items():
+            assert (
+                c["only_first"] - c["only_second"] == policies["tactile"]["safe"] - policies[baseline]["safe"]
+            )
+            assert 0 < c["p_value"] <= 1
+            assert f"| {c['only_first']} | {c['only_second']} | {c['p_value']:.2f} |" in report
+    assert "exact sign test" in report
     kiwi = [e for e in read_manifest(demo_dir / "episodes") if e.object == "kiwi"]
     assert figures["policies"]["unseen"]["interval"]["grasps"] == len(kiwi)
     for label in ("learned: tactile readout (the pinch's GelSight contact patch), from training labels",

@@ -11,7 +11,13 @@ import pytest
 
 from vtlog.policies.baselines import Baselines, LabelledGrasp, learn_baselines
 from vtlog.policies.interval_fit import fit_interval
-from vtlog.policies.scoring import GraspChoice, expected_calibration_error, score_policy
+from vtlog.policies.scoring import (
+    GraspChoice,
+    compare_paired,
+    expected_calibration_error,
+    score_policy,
+    sign_test_p_value,
+)
 
 CANDIDATES = np.arange(4.0, 17.0)
 
@@ -67,3 +73,28 @@ def test_ece_is_zero_when_p_safe_matches_the_truth_and_large_when_it_is_inverted
     ]
     assert expected_calibration_error(exact, CANDIDATES) == 0.0
     assert expected_calibration_error(inverted, CANDIDATES) == 1.0
+
+
+def test_the_sign_test_matches_the_binomial_tails() -> None:
+    assert sign_test_p_value(0, 0) == 1.0  # no grasp where they disagree: nothing to tell them apart
+    assert sign_test_p_value(3, 3) == 1.0
+    assert sign_test_p_value(5, 0) == pytest.approx(2 / 32)  # all five disagreements one way
+    assert sign_test_p_value(1, 6) == pytest.approx(2 * (1 + 7) / 128)  # P(X <= 1), X ~ B(7, 1/2), both tails
+    assert sign_test_p_value(10, 0) < 0.01 < sign_test_p_value(8, 2)
+
+
+def test_a_paired_comparison_counts_only_the_grasps_where_one_policy_is_safe() -> None:
+    intervals = [(5.0, 7.0), (5.0, 7.0), (9.0, 12.0), (9.0, 12.0), (4.0, 5.0)]
+    first = [
+        GraspChoice(c, low, high)
+        for c, (low, high) in zip([6.0, 6.0, 10.0, 8.0, None], intervals, strict=True)
+    ]
+    second = [
+        GraspChoice(c, low, high) for c, (low, high) in zip([6.0, 8.0, 8.0, 8.0, 4.5], intervals, strict=True)
+    ]
+    # both safe; only the first; only the first; neither; only the second (the first declined it)
+    comparison = compare_paired(first, second)
+    assert (comparison.grasps, comparison.only_first, comparison.only_second) == (5, 2, 1)
+    assert comparison.p_value == pytest.approx(sign_test_p_value(2, 1)) == 1.0
+    with pytest.raises(ValueError, match="same grasps"):
+        compare_paired(first, second[:4])

@@ -7,7 +7,7 @@ from typing import Any
 import numpy as np
 
 from vtlog.demo.plan import SEEN, UNSEEN, DemoPlan, DemoResult
-from vtlog.replay.report import POLICIES
+from vtlog.replay.report import POLICIES, paired_table_lines
 
 
 def _pct(value: Any) -> str:
@@ -79,6 +79,9 @@ def report_markdown(result: DemoResult, plan: DemoPlan, quick: bool) -> str:
                         f"| {p['slip']} | {p['damage']} | {_num(p['mean_distance'])} | {_num(p['ece'])} |"
                     )
             lines.append("")
+            paired = (f.get("paired") or {}).get(group)
+            if paired:
+                lines += [*paired_table_lines(paired), ""]
     lines += [
         "## Decision latency",
         "",

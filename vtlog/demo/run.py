@@ -21,7 +21,13 @@ from vtlog.episode.conversion import ConvertSources
 from vtlog.errors import VtlogError
 from vtlog.models.checkpoint import read_checkpoint_config
 from vtlog.replay.engine import ReplayResult, replay_episodes
-from vtlog.replay.report import ReplaySummary, group_policy_scores, load_truth, write_report
+from vtlog.replay.report import (
+    ReplaySummary,
+    group_paired_figures,
+    group_policy_scores,
+    load_truth,
+    write_report,
+)
 from vtlog.replay.rules import DEFAULT_RULE, parse_thresholds
 from vtlog.runtime import torch_threads
 from vtlog.sim import SynthReport, synthesize
@@ -221,7 +227,9 @@ def run_demo(
     )
     result.figures["replay_processes"] = jobs
     groups = seen_and_unseen(replay.episodes, {str(path) for path in held_out})
-    result.figures["policies"] = group_policy_scores(replay, groups, load_truth(replay.episodes))
+    truth = load_truth(replay.episodes)
+    result.figures["policies"] = group_policy_scores(replay, groups, truth)
+    result.figures["paired"] = group_paired_figures(replay, groups, truth)
     write_text_atomic(result.report, report_markdown(result, plan, quick))
     write_text_atomic(out_dir / "figures.json", json.dumps(result.figures, indent=2, default=str))
     return result

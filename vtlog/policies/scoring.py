@@ -4,7 +4,9 @@ Declining a grasp cannot raise a score that matters: `success` counts over every
 declined grasp is a grasp not made), `coverage` says how many were made, and `success_made`
 (over the grasps made) is shown beside them, never alone. `mean_distance` is how far the
 chosen thresholds lie outside the true interval (0 inside), and `ece` the expected calibration
-error of the policy's p(safe) over every candidate of every grasp.
+error of the policy's p(safe) over every candidate of every grasp. `compare_paired` sets two
+policies side by side on the same grasps, where a few dozen grasps leave most of a difference
+in success to chance.
 """
 
 from __future__ import annotations
@@ -88,6 +90,44 @@ def score_policy(choices: Sequence[GraspChoice], candidates: Sequence[float]) ->
         mean_distance=float(np.mean(distances)) if distances else math.nan,
         ece=ece,
     )
+
+
+@dataclass(frozen=True)
+class PairedComparison:
+    """Two policies on the same grasps, counted where exactly one of them chose a safe
+    threshold. `p_value` is the two-sided exact sign test on those grasps (McNemar's exact
+    test): how often chance alone would split them at least this unevenly."""
+
+    grasps: int
+    only_first: int  # safe under the first policy, not under the second
+    only_second: int
+    p_value: float
+
+    def to_json(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def compare_paired(first: Sequence[GraspChoice], second: Sequence[GraspChoice]) -> PairedComparison:
+    """Compare two policies' choices on the same grasps (same order)."""
+    if len(first) != len(second):
+        raise ValueError(
+            f"paired comparison needs the same grasps: {len(first)} choices against {len(second)}"
+        )
+    safe_first = [c.outcome() == "safe" for c in first]
+    safe_second = [c.outcome() == "safe" for c in second]
+    only_first = sum(a and not b for a, b in zip(safe_first, safe_second, strict=True))
+    only_second = sum(b and not a for a, b in zip(safe_first, safe_second, strict=True))
+    return PairedComparison(len(first), only_first, only_second, sign_test_p_value(only_first, only_second))
+
+
+def sign_test_p_value(wins: int, losses: int) -> float:
+    """Two-sided exact sign test: the chance of a split at least as uneven as wins:losses
+    when each disagreement is a fair coin (1.0 when there is none)."""
+    trials = wins + losses
+    if trials == 0:
+        return 1.0
+    tail = sum(math.comb(trials, k) for k in range(min(wins, losses) + 1)) / 2**trials
+    return min(1.0, 2 * tail)
 
 
 def expected_calibration_error(choices: Sequence[GraspChoice], candidates: Sequence[float]) -> float:

@@ -19,7 +19,7 @@ import numpy as np
 from vtlog.atomic import write_text_atomic
 from vtlog.episode import contract
 from vtlog.policies.baselines import Baselines
-from vtlog.policies.scoring import GraspChoice, PolicyScore, score_policy
+from vtlog.policies.scoring import GraspChoice, PairedComparison, PolicyScore, compare_paired, score_policy
 from vtlog.replay.engine import EpisodeReplay, ReplayResult, result_to_json
 from vtlog.replay.rules import RULES, SAFE, blended_safe_probability
 
@@ -179,6 +179,9 @@ def summarize(result: ReplayResult, truth: dict[str, SafeInterval]) -> ReplaySum
             }
         per_class[name] = row
     overall = per_class.pop("all")
+    paired = paired_figures(result, result.episodes, truth)
+    if paired:
+        overall["paired"] = paired
     overall["failed_episodes"] = len(result.failures)
     overall["episodes_per_second"] = len(result.episodes) / result.wall_s if result.wall_s > 0 else None
     return ReplaySummary(per_class, overall)
@@ -200,9 +203,38 @@ POLICIES: dict[str, str] = {
 def policy_scores(
     result: ReplayResult, replays: list[EpisodeReplay], truth: dict[str, SafeInterval]
 ) -> dict[str, PolicyScore]:
-    """Each policy of `POLICIES` scored on those of `replays` the truth knows. The baselines
-    are the checkpoint's (learned from its training labels); a checkpoint without them is
-    scored on the learned rules and the hindsight ceilings only. The ceilings are chosen on
+    """Each policy of `POLICIES` scored on those of `replays` the truth knows (`policy_choices`)."""
+    return {
+        name: score_policy(choices, result.thresholds)
+        for name, choices in policy_choices(result, replays, truth).items()
+    }
+
+
+# The baselines the decision rule is set against grasp by grasp (`paired_comparisons`).
+PAIRED_BASELINES = ("fixed", "per_class")
+
+
+def paired_comparisons(
+    result: ReplayResult, replays: list[EpisodeReplay], truth: dict[str, SafeInterval]
+) -> dict[str, PairedComparison]:
+    """The run's decision rule against each learned baseline on the same grasps (none where the
+    checkpoint has no baselines)."""
+    choices = policy_choices(result, replays, truth)
+    if result.rule not in choices:
+        return {}
+    return {
+        baseline: compare_paired(choices[result.rule], choices[baseline])
+        for baseline in PAIRED_BASELINES
+        if baseline in choices
+    }
+
+
+def policy_choices(
+    result: ReplayResult, replays: list[EpisodeReplay], truth: dict[str, SafeInterval]
+) -> dict[str, list[GraspChoice]]:
+    """Each policy of `POLICIES`' choices on those of `replays` the truth knows, in one order.
+    The baselines are the checkpoint's (learned from its training labels); a checkpoint without
+    them gets the learned rules and the hindsight ceilings only. The ceilings are chosen on
     these same grasps (per class: on each class's of them)."""
     scored = [r for r in replays if r.episode in truth]
     candidates = np.asarray(result.thresholds, dtype=np.float64)
@@ -240,7 +272,7 @@ def policy_scores(
     choices["hindsight_per_class"] = [
         choice(r, hindsight_tables.get(r.object_class or "unknown")) for r in scored
     ]
-    return {name: score_policy(choices[name], result.thresholds) for name in POLICIES if name in choices}
+    return {name: choices[name] for name in POLICIES if name in choices}
 
 
 def _rule_safe_probability(
@@ -322,6 +354,25 @@ def group_policy_scores(
     }
 
 
+def paired_figures(
+    result: ReplayResult, replays: list[EpisodeReplay], truth: dict[str, SafeInterval]
+) -> dict[str, Any] | None:
+    """`paired_comparisons` as JSON-ready figures, `{"rule": ..., "against": {baseline: ...}}`
+    (None where there is nothing to compare)."""
+    paired = paired_comparisons(result, replays, truth)
+    if not paired:
+        return None
+    return {"rule": result.rule, "against": {baseline: c.to_json() for baseline, c in paired.items()}}
+
+
+def group_paired_figures(
+    result: ReplayResult, groups: dict[str, list[EpisodeReplay]], truth: dict[str, SafeInterval]
+) -> dict[str, dict[str, Any]]:
+    """`paired_figures` of each named group of replays (groups with nothing to compare left out)."""
+    figures = {name: paired_figures(result, replays, truth) for name, replays in groups.items()}
+    return {name: paired for name, paired in figures.items() if paired}
+
+
 SHORT_NAMES = {
     "tactile": "tactile rule",
     "blend": "blend rule",
@@ -344,6 +395,38 @@ def policy_summary_line(policies: dict[str, dict[str, Any]]) -> str:
             coverage = "" if p["declined"] == 0 else f" ({p['declined']} declined)"
             parts.append(f"{short} {_fmt(p['success'], True)}{coverage}")
     return "success over all grasps: " + ", ".join(parts)
+
+
+def paired_summary_line(paired: dict[str, Any]) -> str:
+    """One line for a terminal: the grasps only the rule, or only each baseline, got right."""
+    parts = [
+        f"{SHORT_NAMES[baseline]} {c['only_first']}:{c['only_second']} (p = {c['p_value']:.2f})"
+        for baseline, c in paired["against"].items()
+    ]
+    return (
+        f"{SHORT_NAMES[paired['rule']]} grasp by grasp (only it right : only the baseline right): "
+        + ", ".join(parts)
+    )
+
+
+def paired_table_lines(paired: dict[str, Any]) -> list[str]:
+    """The rule against each baseline grasp by grasp (markdown), and what one run can show."""
+    name = SHORT_NAMES[paired["rule"]]
+    grasps = next(iter(paired["against"].values()))["grasps"]
+    lines = [
+        f"The {name} against each baseline on the same {grasps} grasps, counted where only one of them chose a "
+        f"safe threshold; p is the two-sided exact sign test on those grasps (how often chance alone would split "
+        f"them at least this unevenly). One grasp is {100 / grasps:.1f} points here, so one run rarely separates "
+        "two policies: `vtlog bench learn --seeds 3,4,5` compares them over seeds (docs/experiments.md).",
+        "",
+        f"| against | only the {name} right | only the baseline right | p |",
+        "|---|---|---|---|",
+    ]
+    for baseline, c in paired["against"].items():
+        lines.append(
+            f"| {POLICIES[baseline]} | {c['only_first']} | {c['only_second']} | {c['p_value']:.2f} |"
+        )
+    return lines
 
 
 def policy_table_lines(summary: ReplaySummary) -> list[str]:
@@ -380,6 +463,8 @@ def policy_table_lines(summary: ReplaySummary) -> list[str]:
                 _fmt(row["policies"][name]["success"], True) for name in shown if name in row["policies"]
             )
             lines.append(f"| {cls} | {row['truth_scored_episodes']} | {cells} |")
+    if summary.overall.get("paired"):
+        lines += ["", *paired_table_lines(summary.overall["paired"])]
     return lines
 
 
