@@ -43,6 +43,26 @@ def test_auto_is_bf16_where_the_cpu_has_bf16_units(flags: frozenset[str], named:
     assert named in choice.reason
 
 
+@pytest.mark.parametrize(
+    ("environ", "native"),
+    [
+        ({"ONEDNN_MAX_CPU_ISA": "AVX512_CORE"}, False),  # a Skylake-level cap: oneDNN emulates bf16
+        ({"DNNL_MAX_CPU_ISA": "avx2"}, False),  # the older name, any case
+        ({"ONEDNN_MAX_CPU_ISA": "AVX512_CORE_AMX"}, True),
+        ({"ONEDNN_MAX_CPU_ISA": "ALL"}, True),
+        ({}, True),
+    ],
+)
+def test_a_onednn_isa_cap_below_bf16_makes_auto_fp32(environ: dict[str, str], native: bool) -> None:
+    support = Bf16Support.detect("cpu", flags=SAPPHIRE_RAPIDS_FLAGS, environ=environ)
+    assert support.native is native
+    choice = choose_precision("auto", "cpu", support)
+    assert choice.precision == ("bf16" if native else "fp32")
+    if not native:
+        variable, value = next(iter(environ.items()))
+        assert f"{variable}={value}" in choice.reason and "emulated" in choice.reason
+
+
 def test_auto_on_cuda_follows_the_device() -> None:
     assert choose_precision("auto", "cuda", Bf16Support.detect("cuda", cuda_bf16=True)).precision == "bf16"
     assert choose_precision("auto", "cuda", Bf16Support.detect("cuda", cuda_bf16=False)).precision == "fp32"

@@ -8,16 +8,22 @@ AVX-512 Xeon without avx512_bf16, issue 20). So `auto` (the default of replay, n
 attention and `vtlog bench decision`) picks bf16 only on such hardware, and asking for bf16
 elsewhere runs it as asked but warns with the slowdown measured on this machine.
 
-Detection is injectable (`Bf16Support.detect(flags=..., cuda_bf16=...)`) so a test can pose
-as a CPU with or without bf16 units.
+A CPU's bf16 units count only where oneDNN, which runs torch's bf16 matmuls, may use them: an
+`ONEDNN_MAX_CPU_ISA` (or the older `DNNL_MAX_CPU_ISA`) below AVX512_CORE_BF16 makes oneDNN
+emulate bf16 (on a 2-core AMD EPYC with avx512_bf16, `ONEDNN_MAX_CPU_ISA=AVX512_CORE` took a
+2048x2048 bf16 matmul from 968 to 183 GFLOP/s, fp32 235), so `auto` then picks fp32.
+
+Detection is injectable (`Bf16Support.detect(flags=..., cuda_bf16=..., environ=...)`) so a
+test can pose as a CPU with or without bf16 units.
 """
 
 from __future__ import annotations
 
 import functools
+import os
 import time
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
@@ -39,6 +45,13 @@ NATIVE_BF16_CPU_FLAGS: dict[str, str] = {
     "bf16": "ARM BF16 extension (bf16)",
 }
 CPUINFO = Path("/proc/cpuinfo")
+
+# oneDNN's ISA caps (ONEDNN_MAX_CPU_ISA values) under which it has no bf16 arithmetic; the caps
+# above them (AVX512_CORE_BF16, the AMX and AVX10 ones, ALL, DEFAULT) leave the CPU's bf16 in use.
+ONEDNN_ISA_VARIABLES = ("ONEDNN_MAX_CPU_ISA", "DNNL_MAX_CPU_ISA")
+ONEDNN_CAPS_WITHOUT_BF16 = frozenset(
+    {"SSE41", "AVX", "AVX2", "AVX2_VNNI", "AVX2_VNNI_2", "AVX512_CORE", "AVX512_CORE_VNNI"}
+)
 
 # The emulation probe: small enough to cost well under a second, large enough to be matmul-bound.
 _PROBE_SIZE = 512
@@ -100,9 +113,10 @@ class Bf16Support:
         *,
         flags: frozenset[str] | None = None,
         cuda_bf16: bool | None = None,
+        environ: Mapping[str, str] | None = None,
     ) -> Bf16Support:
-        """The support of `device` ("cpu" or "cuda"); `flags` (CPU feature flags) and
-        `cuda_bf16` replace what the machine reports (tests)."""
+        """The support of `device` ("cpu" or "cuda"); `flags` (CPU feature flags), `cuda_bf16`
+        and `environ` (where oneDNN's ISA cap is read) replace what the machine reports (tests)."""
         if device == "cuda":
             supported = torch.cuda.is_bf16_supported() if cuda_bf16 is None else cuda_bf16
             name = torch.cuda.get_device_name() if cuda_bf16 is None else "the CUDA device"
@@ -113,6 +127,14 @@ class Bf16Support:
             flags = cpu_flags() | _torch_reported_flags()
         found = [label for flag, label in NATIVE_BF16_CPU_FLAGS.items() if flag in flags]
         if found:
+            cap = onednn_isa_cap(os.environ if environ is None else environ)
+            if cap is not None and cap[1].upper() in ONEDNN_CAPS_WITHOUT_BF16:
+                return cls(
+                    device,
+                    False,
+                    f"the CPU has {' and '.join(found)}, but {cap[0]}={cap[1]} keeps oneDNN below "
+                    "AVX512_CORE_BF16, so bf16 is emulated through fp32",
+                )
             return cls(device, True, f"the CPU has {' and '.join(found)}")
         return cls(
             device,
@@ -120,6 +142,15 @@ class Bf16Support:
             f"the CPU has no bf16 arithmetic (no amx_bf16, avx512_bf16 or bf16 flag; torch capability "
             f"{torch_cpu_capability()}), so bf16 is emulated through fp32",
         )
+
+
+def onednn_isa_cap(environ: Mapping[str, str]) -> tuple[str, str] | None:
+    """The variable and value that cap oneDNN's instruction set, if one is set."""
+    for name in ONEDNN_ISA_VARIABLES:
+        value = environ.get(name, "").strip()
+        if value:
+            return name, value
+    return None
 
 
 def _torch_reported_flags() -> frozenset[str]:
