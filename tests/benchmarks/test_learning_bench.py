@@ -46,6 +46,17 @@ def test_bench_learn_scores_every_policy_per_seed(tmp_path: Path) -> None:
             assert p["safe"] + p["slip"] + p["damage"] + p["declined"] == p["grasps"], (group, name)
             assert grasps is None or p["grasps"] == grasps
             assert f"{100 * p['success']:.1f}%" in result.output
+        # The default rule against each baseline grasp by grasp; one seed pooled is that seed's counts.
+        paired = run["paired"][group]["against"]
+        for baseline in ("fixed", "per_class"):
+            c = paired[baseline]
+            assert (
+                c["only_first"] - c["only_second"] == policies["tactile"]["safe"] - policies[baseline]["safe"]
+            )
+            assert (
+                f"{baseline} {c['only_first']}:{c['only_second']} (p = {c['p_value']:.3f})" in result.output
+            )
+    assert "pooled over the seeds" in result.output
     assert "truth_readout" in result.output and "seed 3" in result.output
     assert (out / "seed-3" / "training" / "last" / "config.json").is_file()
     sources = out / "seed-3" / "sources" / "fruit"  # pruned to the truth once converted

@@ -34,9 +34,9 @@ from vtlog.episode.contract import DEFAULT_THRESHOLDS, OUTCOMES
 from vtlog.episode.conversion import ConvertSources
 from vtlog.models.checkpoint import read_checkpoint_config
 from vtlog.policies.feature_readout import FeatureReadout, fit_feature_readout
-from vtlog.policies.scoring import GraspChoice, score_policy
+from vtlog.policies.scoring import GraspChoice, PairedComparison, score_policy, sign_test_p_value
 from vtlog.replay.engine import EpisodeReplay, ReplayResult, replay_episodes
-from vtlog.replay.report import group_policy_scores, load_truth, truth_records
+from vtlog.replay.report import group_paired_figures, group_policy_scores, load_truth, truth_records
 from vtlog.replay.rules import DEFAULT_RULE, learned_interval_rule, parse_thresholds
 from vtlog.sim import synthesize
 from vtlog.sim.truth import prune_to_truth
@@ -79,6 +79,8 @@ class SeedRun:
     groups: dict[str, dict[str, dict[str, Any]]]
     seconds: float
     outcome_accuracy: float | None
+    paired: dict[str, dict[str, Any]] = field(default_factory=dict)
+    """{group: `vtlog.replay.report.paired_figures`}: the rule against each baseline, grasp by grasp."""
 
 
 @dataclass
@@ -120,8 +122,32 @@ class LearningBench:
             lines.append(
                 f"{'(' + DEFAULT_RULE + ' coverage)':<22}" + "".join(f"{100 * c:>11.1f}%" for c in coverage)
             )
+            pooled = self.pooled_paired(group)
+            if pooled:
+                parts = [
+                    f"{baseline} {c.only_first}:{c.only_second} (p = {c.p_value:.3f})"
+                    for baseline, c in pooled.items()
+                ]
+                lines.append(
+                    f"{DEFAULT_RULE} grasp by grasp, pooled over the seeds (grasps only it : only the baseline "
+                    f"got right; two-sided exact sign test): {', '.join(parts)}"
+                )
             lines.append("")
         return "\n".join(lines)
+
+    def pooled_paired(self, group: str) -> dict[str, PairedComparison]:
+        """The rule against each baseline on every seed's grasps of `group` together."""
+        pooled: dict[str, list[int]] = {}
+        for run in self.runs:
+            for baseline, c in run.paired.get(group, {}).get("against", {}).items():
+                counts = pooled.setdefault(baseline, [0, 0, 0])
+                counts[0] += c["grasps"]
+                counts[1] += c["only_first"]
+                counts[2] += c["only_second"]
+        return {
+            baseline: PairedComparison(grasps, first, second, sign_test_p_value(first, second))
+            for baseline, (grasps, first, second) in pooled.items()
+        }
 
     def to_json(self) -> dict[str, Any]:
         return {
@@ -147,7 +173,11 @@ def run_learning_bench(
         scores = _score_groups(replay, groups, training)
         accuracy = [r.outcome_correct for r in groups["held_out_seen"] if r.outcome_correct is not None]
         run = SeedRun(
-            seed, scores, time.perf_counter() - start, sum(accuracy) / len(accuracy) if accuracy else None
+            seed,
+            scores,
+            time.perf_counter() - start,
+            sum(accuracy) / len(accuracy) if accuracy else None,
+            group_paired_figures(replay, groups, load_truth(replay.episodes)),
         )
         bench.runs.append(run)
         echo(f"seed {seed}: done in {run.seconds:.0f} s")
