@@ -15,7 +15,7 @@ from vtlog.episode import contract
 from vtlog.policies.baselines import LabelledGrasp, learn_baselines
 from vtlog.policies.scoring import GraspChoice, expected_calibration_error
 from vtlog.replay.engine import EpisodeReplay, ReplayResult
-from vtlog.replay.report import POLICIES, policy_summary_line, write_report
+from vtlog.replay.report import POLICIES, markdown_report, policy_summary_line, summarize, write_report
 
 CANDIDATES = [float(t) for t in range(4, 17)]
 # (class, true interval, interval-rule choice, paper-rule choice, blend-rule choice, tactile-rule choice)
@@ -141,3 +141,11 @@ def test_the_blend_rule_is_calibrated_on_its_own_blended_probability(tmp_path: P
         CANDIDATES,
     )
     assert policies["blend"]["ece"] == pytest.approx(expected) and expected > 0.0
+
+
+def test_grasps_the_truth_does_not_know_get_no_scores_and_no_paired_counts(tmp_path: Path) -> None:
+    labels = [LabelledGrasp("plum", t, 0 if t < 6 else 2 if t > 7.5 else 1) for t in np.arange(4, 12, 0.5)]
+    result = replay_of(tmp_path, learn_baselines(labels, np.asarray(CANDIDATES)).to_json())
+    summary = summarize(result, {})  # a real recording: no simulator truth
+    assert "policies" not in summary.overall and "paired" not in summary.overall
+    assert "exact sign test" not in markdown_report(result, summary)

@@ -218,7 +218,9 @@ def paired_comparisons(
     result: ReplayResult, replays: list[EpisodeReplay], truth: dict[str, SafeInterval]
 ) -> dict[str, PairedComparison]:
     """The run's decision rule against each learned baseline on the same grasps (none where the
-    checkpoint has no baselines)."""
+    checkpoint has no baselines or the truth knows none of the grasps)."""
+    if not any(r.episode in truth for r in replays):
+        return {}
     choices = policy_choices(result, replays, truth)
     if result.rule not in choices:
         return {}
