@@ -6,8 +6,14 @@ table learned from the same 36 training labels. One thread, so the figures are e
 Measured (vtlog bench learn --seeds 1 --threads 1, 2-core AMD EPYC, AVX2): the tactile rule (the
 default decision: the readout of the pinch's GelSight contact patch, fitted to the same training
 labels) 10 of 12, the blend rule 9, the interval rule alone 8, the per-class table 7, the fixed
-threshold 6; on the 8 kiwi grasps tactile 8, blend 4, fixed 3. The asserts leave one grasp of
-room for another CPU's float rounding; the spread over seeds is in docs/experiments.md."""
+threshold 6; on the 8 kiwi grasps tactile 8, blend 4, fixed 3. On a Zen 5 EPYC (AVX-512), the
+same: tactile 10, blend 9, table 7, fixed 6, kiwi tactile 8, fixed 3; the rules that read the
+ViViT moved with its float rounding (interval 9, kiwi blend 2). The asserts leave one grasp of
+room for another CPU's rounding; the spread over seeds is in docs/experiments.md.
+
+The blend rule is not held to the fixed threshold on kiwi: it reads the table through the
+object head's probabilities of classes kiwi is not one of, and over the fresh seeds 3-5 it was
+below the fixed threshold there on average (33.3% against 41.7%, docs/experiments.md)."""
 
 from __future__ import annotations
 
@@ -50,5 +56,4 @@ def test_the_default_head_beats_the_fixed_threshold_on_held_out_grasps(tmp_path:
     assert unseen["tactile"]["success"] >= unseen["fixed"]["success"] + 4 / 8  # measured: 8 against 3 of 8
     assert blend >= fixed + 2 / 12  # measured: three held-out grasps more than the fixed threshold
     assert blend >= table + 1 / 12  # measured: two more than the per-class table
-    assert interval >= fixed + 1 / 12  # the model alone, without the table: measured two more
-    assert unseen["blend"]["success"] >= unseen["fixed"]["success"]  # measured: 4 against 3 of 8
+    assert interval >= fixed + 1 / 12  # the model alone, without the table: measured two and three more
