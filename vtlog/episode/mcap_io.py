@@ -114,9 +114,11 @@ class BoundedReads:
         self._position = stream.tell()
 
     def read(self, size: int | None = -1) -> bytes:
-        if size is None or size < 0:
-            size = self._size - self._position
-        data = self._stream.read(max(0, min(size, self._size - self._position)))
+        # Called for every record field (~700 times per episode): kept to one comparison.
+        remaining = self._size - self._position
+        if size is None or not 0 <= size <= remaining:
+            size = max(remaining, 0)
+        data = self._stream.read(size)
         self._position += len(data)
         return data
 
