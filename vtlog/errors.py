@@ -31,3 +31,7 @@ class MissingExtraError(VtlogError):
 
     def __init__(self, module: str, extra: str) -> None:
         super().__init__(f"{module} is not installed; install it with: pip install 'vtlog[{extra}]'")
+
+
+class DeviceUnavailableError(VtlogError):
+    """A device was asked for (`--device cuda`) that torch cannot use here."""

@@ -15,6 +15,8 @@ from functools import cache
 from pathlib import Path
 from typing import TypeVar
 
+from vtlog.errors import DeviceUnavailableError
+
 _Item = TypeVar("_Item")
 _Result = TypeVar("_Result")
 
@@ -182,3 +184,15 @@ def decision_threads(idle: float | None = None) -> int:
     decision took 1.6x as long on 2 threads as on 1 (docs/performance.md). `idle`: the idle CPU
     count to use (default: `idle_cpus_now()`, else the load average)."""
     return default_threads(idle)
+
+
+def require_device(device: str) -> None:
+    """Refuse a CUDA device torch cannot use here, before any work starts (DeviceUnavailableError)."""
+    if device.startswith("cuda"):
+        import torch
+
+        if not torch.cuda.is_available():
+            raise DeviceUnavailableError(
+                f"--device {device}: torch sees no CUDA device here (no GPU, or a CPU-only build of torch, "
+                f"{torch.__version__}); use --device cpu"
+            )

@@ -105,3 +105,15 @@ def test_the_slowdown_is_measured_once_per_process() -> None:
     first = bf16_slowdown("cpu")
     assert first > 0
     assert bf16_slowdown("cpu") == first  # cached, not measured again
+
+
+def test_a_cuda_device_torch_cannot_use_is_refused_before_any_work(monkeypatch: pytest.MonkeyPatch) -> None:
+    import torch
+
+    from vtlog.errors import DeviceUnavailableError
+
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    for request in ("auto", "fp32", "bf16"):
+        with pytest.raises(DeviceUnavailableError, match="--device cuda: torch sees no CUDA device"):
+            choose_precision(request, "cuda")
+    assert choose_precision("fp32", "cpu").precision == "fp32"

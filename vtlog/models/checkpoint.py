@@ -34,6 +34,7 @@ from vtlog.models.presets import (
     ModelSpec,
 )
 from vtlog.models.slip_model import SlipDetectionModel
+from vtlog.runtime import require_device
 
 FORMAT = "vtlog-checkpoint"
 FORMAT_VERSION = 2
@@ -311,8 +312,7 @@ def load_checkpoint(
 
 def load_grasp_model(path: str | Path, device: str = "cpu") -> tuple[GraspOutcomeModel, CheckpointConfig]:
     """A grasp checkpoint's model on `device`, in eval mode, for replay and the analyses."""
-    if device == "cuda" and not torch.cuda.is_available():
-        raise CheckpointError("--device cuda: no CUDA device is available here; use --device cpu")
+    require_device(device)
     model, config = load_checkpoint(path, task="grasp")
     assert isinstance(model, GraspOutcomeModel)
     return model.to(device), config

@@ -31,6 +31,7 @@ from typing import Literal
 import torch
 
 from vtlog.models.errors import ModelInputError
+from vtlog.runtime import require_device
 
 Precision = Literal["fp32", "bf16"]
 """A precision the encoders actually run in."""
@@ -219,6 +220,8 @@ def choose_precision(
     `slowdown` replace the machine's detection and measurement (tests)."""
     if requested not in PRECISION_REQUESTS:
         raise ModelInputError(f"unknown precision {requested!r}; use one of {', '.join(PRECISION_REQUESTS)}")
+    if support is None:
+        require_device(device)  # before CUDA's bf16 query, which fails without CUDA
     if requested == "fp32":
         return PrecisionChoice("fp32", "fp32", "as asked")
     support = support or Bf16Support.detect(device)

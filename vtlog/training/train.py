@@ -53,7 +53,7 @@ from vtlog.policies.baselines import Baselines, LabelledGrasp, learn_baselines
 from vtlog.policies.feature_readout import FeatureReadout
 from vtlog.policies.tactile import MIN_TACTILE_LABELS, fit_tactile_readout, tactile_features
 from vtlog.replay.rules import parse_thresholds
-from vtlog.runtime import default_threads, forked_map, torch_threads, tune_allocator
+from vtlog.runtime import default_threads, forked_map, require_device, torch_threads, tune_allocator
 from vtlog.training.cache import FrameCache, default_cache_dir
 from vtlog.training.datasets import (
     EpisodeRecord,
@@ -228,8 +228,7 @@ def _check(config: TrainConfig) -> None:
         )
     if config.split is not None:
         parse_split(config.split)
-    if config.device.startswith("cuda") and not torch.cuda.is_available():
-        raise TrainingError("--device cuda was asked for but torch sees no CUDA device; use --device cpu")
+    require_device(config.device)
     if config.object_loss is not None and (config.object_loss < 0 or config.task != "grasp"):
         raise TrainingError(
             f"--object-loss is a non-negative weight for the grasp task, got {config.object_loss} for {config.task}"
