@@ -36,7 +36,13 @@ from vtlog.models.checkpoint import read_checkpoint_config
 from vtlog.policies.feature_readout import FeatureReadout, fit_feature_readout
 from vtlog.policies.scoring import GraspChoice, PairedComparison, score_policy, sign_test_p_value
 from vtlog.replay.engine import EpisodeReplay, ReplayResult, replay_episodes
-from vtlog.replay.report import group_paired_figures, group_policy_scores, load_truth, truth_records
+from vtlog.replay.report import (
+    SafeInterval,
+    group_paired_figures,
+    group_policy_scores,
+    safe_intervals,
+    truth_records,
+)
 from vtlog.replay.rules import DEFAULT_RULE, learned_interval_rule, parse_thresholds
 from vtlog.sim import synthesize
 from vtlog.sim.truth import prune_to_truth
@@ -170,14 +176,16 @@ def run_learning_bench(
         replay, held_out = _run_seed(out_dir / f"seed-{seed}", convert, seed, settings, progress)
         groups = seen_and_unseen(replay.episodes, held_out)
         training = [r for r in replay.episodes if r.episode not in held_out and r.object_class != UNSEEN]
-        scores = _score_groups(replay, groups, training)
+        records = truth_records(replay.episodes)  # the seed's truth sidecars, read once
+        truth = safe_intervals(records)
+        scores = _score_groups(replay, groups, training, records, truth)
         accuracy = [r.outcome_correct for r in groups["held_out_seen"] if r.outcome_correct is not None]
         run = SeedRun(
             seed,
             scores,
             time.perf_counter() - start,
             sum(accuracy) / len(accuracy) if accuracy else None,
-            group_paired_figures(replay, groups, load_truth(replay.episodes)),
+            group_paired_figures(replay, groups, truth),
         )
         bench.runs.append(run)
         echo(f"seed {seed}: done in {run.seconds:.0f} s")
@@ -215,11 +223,14 @@ def _run_seed(
 
 
 def _score_groups(
-    replay: ReplayResult, groups: dict[str, list[EpisodeReplay]], training: list[EpisodeReplay]
+    replay: ReplayResult,
+    groups: dict[str, list[EpisodeReplay]],
+    training: list[EpisodeReplay],
+    records: dict[str, dict[str, Any]],
+    truth: dict[str, SafeInterval],
 ) -> dict[str, dict[str, dict[str, Any]]]:
-    """Every policy of the replay report per group, plus the truth readout fitted on `training`."""
-    truth = load_truth(replay.episodes)
-    records = truth_records(replay.episodes)
+    """Every policy of the replay report per group, plus the truth readout fitted on `training`
+    (`records`: the episodes' truth records; `truth`: their safe intervals)."""
     readout = _fit_truth_readout(training, records)
     candidates = np.asarray(replay.thresholds)
     scored = group_policy_scores(replay, groups, truth)

@@ -89,8 +89,13 @@ def truth_records(replays: list[EpisodeReplay], truth_file: Path | None = None) 
 
 def load_truth(replays: list[EpisodeReplay], truth_file: Path | None = None) -> dict[str, SafeInterval]:
     """Each replayed episode's true safe interval, from the simulator's sidecar where found."""
+    return safe_intervals(truth_records(replays, truth_file))
+
+
+def safe_intervals(records: dict[str, dict[str, Any]]) -> dict[str, SafeInterval]:
+    """The true safe interval of each episode's truth record (`truth_records`)."""
     intervals: dict[str, SafeInterval] = {}
-    for episode, record in truth_records(replays, truth_file).items():
+    for episode, record in records.items():
         low, high = record["safe_interval"]
         intervals[episode] = SafeInterval(float(low), math.inf if high is None else float(high))
     return intervals
