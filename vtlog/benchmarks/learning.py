@@ -10,7 +10,9 @@ grasps, replay every grasp, and score on the held-out seen grasps and on the uns
 - the baselines learned from the same training labels: one fixed threshold, a per-class table;
 - a readout of the simulator's TRUE latent parameters (stiffness, mass, friction, size,
   ripeness, bruise depth, class), trained with the same censored likelihood on the same
-  labels: the ceiling any model of the frames can reach with these labels;
+  labels: a ceiling for these labels; and the same readout on the part of them the frames
+  render (`visible_features`: no bruise depth, no mass beyond what the size says, the ripeness
+  only where it shows), the ceiling any model of the frames can reach with these labels;
 - the hindsight ceilings (thresholds chosen on the scored grasps themselves).
 
 Success is over every grasp (declining is a grasp not made), so a regression in learning
@@ -45,6 +47,8 @@ from vtlog.replay.report import (
 )
 from vtlog.replay.rules import DEFAULT_RULE, learned_interval_rule, parse_thresholds
 from vtlog.sim import synthesize
+from vtlog.sim.camera import RIPE_BLOTCH_ONSET
+from vtlog.sim.objects import stiffness_ratio
 from vtlog.sim.truth import prune_to_truth
 from vtlog.training.train import TrainConfig, train
 
@@ -57,6 +61,7 @@ SHOWN = (
     "fixed",
     "per_class",
     "truth_readout",
+    "visible_readout",
     "hindsight_fixed",
     "hindsight_per_class",
 )
@@ -231,7 +236,8 @@ def _score_groups(
 ) -> dict[str, dict[str, dict[str, Any]]]:
     """Every policy of the replay report per group, plus the truth readout fitted on `training`
     (`records`: the episodes' truth records; `truth`: their safe intervals)."""
-    readout = _fit_truth_readout(training, records)
+    readout = _fit_truth_readout(training, records, truth_features, TRUTH_FEATURES)
+    visible = _fit_truth_readout(training, records, visible_features, VISIBLE_FEATURES)
     candidates = np.asarray(replay.thresholds)
     scored = group_policy_scores(replay, groups, truth)
     for name, scores in scored.items():
@@ -243,6 +249,14 @@ def _score_groups(
             if r.episode in truth
         ]
         scores["truth_readout"] = score_policy(choices, replay.thresholds).to_json()
+        seen = [
+            GraspChoice(
+                visible.choose(records[r.episode], candidates), truth[r.episode].low, truth[r.episode].high
+            )
+            for r in groups[name]
+            if r.episode in truth
+        ]
+        scores["visible_readout"] = score_policy(seen, replay.thresholds).to_json()
     return scored
 
 
@@ -268,15 +282,44 @@ TRUTH_FEATURES = (*(f"is_{name}" for name in SEEN), "log_stiffness", "log_mass",
                   "ripeness", "log_bruise_depth")  # fmt: skip
 
 
+def visible_features(record: dict[str, Any]) -> list[float]:
+    """The part of an instance's parameters that its frames render, as a perfect reading of the
+    frames would give it: class one-hot, the log stiffness ratio (the gel's share of the pinch's
+    closure), log friction (the slide's shear per unit of force), the log curvature at the
+    contact (the GelSight patch), log size (the camera), and the ripeness above the onset of the
+    blotches it shows (`vtlog.sim.camera.RIPE_BLOTCH_ONSET`; below it a riper fruit looks the
+    same). What no frame shows is left out: the bruise depth, the mass's spread at a given size,
+    the ripeness below the onset. Its readout is the ceiling a model of the frames can reach."""
+    instance = record["instance"]
+    one_hot = [1.0 if record["class"] == name else 0.0 for name in SEEN]
+    ratio = instance.get("stiffness_ratio") or stiffness_ratio(
+        instance["stiffness_mpa"], instance["curvature_mm"]
+    )
+    return [
+        *one_hot,
+        math.log(ratio),
+        math.log(instance["friction"]),
+        math.log(instance["curvature_mm"]),
+        math.log(float(np.mean(instance["size_mm"]))),
+        max(instance["ripeness"] - RIPE_BLOTCH_ONSET, 0.0),
+    ]
+
+
+VISIBLE_FEATURES = (*(f"is_{name}" for name in SEEN), "log_stiffness_ratio", "log_friction", "log_curvature",
+                    "log_size", "ripeness_shown")  # fmt: skip
+
+
 @dataclass
 class TruthReadout:
-    """The interval readout on the true parameters, trained on training labels."""
+    """The interval readout on an instance's true parameters (`features` of its truth record),
+    trained on training labels."""
 
     readout: FeatureReadout
+    features: Callable[[dict[str, Any]], list[float]]
 
     def choose(self, record: dict[str, Any], candidates: np.ndarray) -> float | None:
         """The interval rule on the readout's interval for one instance's true parameters."""
-        features = truth_features(record)
+        features = self.features(record)
         lower, upper, _ = self.readout.interval(features)
 
         def safe_at(threshold: float) -> float:
@@ -285,7 +328,10 @@ class TruthReadout:
         return learned_interval_rule(candidates, lower, upper, safe_at).threshold
 
 
-def _fit_truth_readout(training: list[EpisodeReplay], records: dict[str, dict[str, Any]]) -> TruthReadout:
+def _fit_truth_readout(
+    training: list[EpisodeReplay], records: dict[str, dict[str, Any]],
+    features: Callable[[dict[str, Any]], list[float]], names: Sequence[str],
+) -> TruthReadout:  # fmt: skip
     labelled = [
         r
         for r in training
@@ -293,9 +339,10 @@ def _fit_truth_readout(training: list[EpisodeReplay], records: dict[str, dict[st
     ]
     return TruthReadout(
         fit_feature_readout(
-            [truth_features(records[r.episode]) for r in labelled],
+            [features(records[r.episode]) for r in labelled],
             [float(r.recorded_threshold or 0.0) for r in labelled],
             [OUTCOMES.index(str(r.recorded_outcome)) for r in labelled],
-            TRUTH_FEATURES,
-        )
+            names,
+        ),
+        features,
     )

@@ -32,6 +32,8 @@ PX_PER_MM = 2.6
 OBJECT_DISTANCE_MM = 420.0
 SQUEEZE_GAIN = 4.0
 """Exaggeration of the object's compression in the image (a camera sees the bulge, too)."""
+RIPE_BLOTCH_ONSET = 0.6
+"""Ripeness above which a fruit shows darker blotches (below it a riper fruit looks no different)."""
 Backdrop = Literal["dark", "light"]
 
 
@@ -263,10 +265,10 @@ def _make_sprite(inst: ObjectInstance) -> tuple[ByteImage, ByteImage, FloatImage
     amp = 0.06 if inst.texture != "printed" else 0.1
     colour = np.array(inst.colour_bgr, np.float32)
     img = colour[None, None, :] * (shade * (1.0 + amp * texture))[..., None]
-    if inst.category == "fruit" and inst.ripeness > 0.6:
+    if inst.category == "fruit" and inst.ripeness > RIPE_BLOTCH_ONSET:
         # Riper fruit shows darker blotches.
         blot = np.clip(surface_texture("smooth", (h, w), 6.0, rng), 0.0, None)
-        img *= (1.0 - 0.12 * (inst.ripeness - 0.6) * blot)[..., None]
+        img *= (1.0 - 0.12 * (inst.ripeness - RIPE_BLOTCH_ONSET) * blot)[..., None]
     spec = np.exp(-((nx + 0.35) ** 2 + (ny + 0.45) ** 2) / 0.03) * (nz > 0.2)
     gloss = 0.15 if inst.texture in ("hairy", "dimpled") else 0.55
     img += (255.0 * gloss * spec)[..., None]

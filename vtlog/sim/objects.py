@@ -289,6 +289,13 @@ def object_class(name: str) -> ObjectClass:
         raise SimulatorError(f"unknown object class {name!r}; known classes: {known}") from None
 
 
+def stiffness_ratio(stiffness_mpa: float, curvature_mm: float) -> float:
+    """r = (k_obj / K_GEL) ** (2/3) of an object (Hertz, see the module docstring): how much more
+    the gel is compressed than the object by the same force."""
+    k_obj = 4.0 / 3.0 * stiffness_mpa * math.sqrt(curvature_mm)
+    return float((k_obj / K_GEL) ** (2.0 / 3.0))
+
+
 def depth_at_force(force_n: float) -> float:
     """GelSight max depth (px) at a normal force, independent of the object."""
     return float(PX_PER_MM_GEL * (max(force_n, 0.0) / K_GEL) ** (2.0 / 3.0))
@@ -330,8 +337,7 @@ class ObjectInstance:
     @property
     def stiffness_ratio(self) -> float:
         """r = (k_obj / K_GEL) ** (2/3): compression ratio gel / object."""
-        k_obj = 4.0 / 3.0 * self.stiffness_mpa * math.sqrt(self.curvature_mm)
-        return float((k_obj / K_GEL) ** (2.0 / 3.0))
+        return stiffness_ratio(self.stiffness_mpa, self.curvature_mm)
 
     @property
     def slip_limit(self) -> float:
