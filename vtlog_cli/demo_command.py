@@ -25,7 +25,7 @@ def _pct(value: float | None) -> str:
 @click.option(
     "--quick",
     is_flag=True,
-    help="A smaller run: 36 fruit grasps with 320x240 camera frames, 8 epochs (about 2 minutes on 2 cores); figures are noisier.",
+    help="A smaller run: 36 fruit grasps (the full run: 120), 8 epochs (about 2 minutes on 2 cores); figures are noisier.",
 )
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option(

@@ -52,18 +52,23 @@ class DemoPlan:
         # Both train the `tiny` ViViT (`vtlog bench learn`'s model): the default decision, the
         # tactile rule, and both baselines do not depend on the network's size, and the `small`
         # preset made the full run's training 4x as long (21-23 s an epoch on a 2-core EPYC at
-        # 63.5 GFLOP/s), over the 10-minute aim. The full run at lr 1e-3: at 3e-3 with the
-        # object-class loss the quick run's validation accuracy swung between 0.22 and 0.44
-        # (docs/experiments.md). The quick run has 8 epochs to stay under 2 minutes on that
-        # machine; at 1e-3 its training accuracy stayed at the majority class's until epoch 11,
-        # at 2e-3 it leaves it at epoch 8. Its camera frames are 320x240: the PNG work (encode,
-        # the conversion's proof, decoding) is a quarter of a 640x480 frame's (the run's CPU
-        # time 229 s -> 161 s), and the model reads a 160x120 box average of either.
+        # 63.5 GFLOP/s), over the 10-minute aim. Both record the camera at 320x240: the PNG work
+        # (encode, the conversion's proof, decoding) is a quarter of a 640x480 frame's (the quick
+        # run's CPU time 229 s -> 161 s), the model reads a 160x120 box average of either, and
+        # the episodes take a third of the disk. The full run spends that on grasps: 120 seen
+        # (90 training grasps, 30 held out) where it had 70 (52 and 18), because with fewer than
+        # about 70 training labels the per-class table and the tactile readout are both short of
+        # data (`vtlog bench learn`, docs/experiments.md), and 18 held-out grasps cannot tell the
+        # rules apart (one grasp is 5.6 points). It trains 12 epochs at lr 1e-3, about the 300
+        # optimiser steps the 24 epochs of 52 grasps were (at 3e-3 with the object-class loss the
+        # quick run's validation accuracy swung between 0.22 and 0.44, docs/experiments.md). The
+        # quick run has 8 epochs to stay under 2 minutes on a slow host; at 1e-3 its training
+        # accuracy stayed at the majority class's until epoch 11, at 2e-3 it leaves it at epoch 8.
         if quick:
             return cls(fruit_episodes=36, unseen_episodes=6, bag_grasps=2, preset="tiny", epochs=8, lr=2e-3, noise_episodes=2,
                        noise_repeats=3, attention_episodes=1, camera_reduction=2)  # fmt: skip
-        return cls(fruit_episodes=70, unseen_episodes=10, bag_grasps=3, preset="tiny", epochs=24, lr=1e-3, noise_episodes=6,
-                   noise_repeats=10, attention_episodes=2)  # fmt: skip
+        return cls(fruit_episodes=120, unseen_episodes=12, bag_grasps=3, preset="tiny", epochs=12, lr=1e-3, noise_episodes=6,
+                   noise_repeats=10, attention_episodes=2, camera_reduction=2)  # fmt: skip
 
 
 @dataclass
