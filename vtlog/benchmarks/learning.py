@@ -234,29 +234,27 @@ def _score_groups(
     records: dict[str, dict[str, Any]],
     truth: dict[str, SafeInterval],
 ) -> dict[str, dict[str, dict[str, Any]]]:
-    """Every policy of the replay report per group, plus the truth readout fitted on `training`
-    (`records`: the episodes' truth records; `truth`: their safe intervals)."""
-    readout = _fit_truth_readout(training, records, truth_features, TRUTH_FEATURES)
-    visible = _fit_truth_readout(training, records, visible_features, VISIBLE_FEATURES)
+    """Every policy of the replay report per group, plus the truth readout and the frames-visible
+    readout fitted on `training` (`records`: the episodes' truth records; `truth`: their safe
+    intervals)."""
+    readouts = {
+        "truth_readout": _fit_truth_readout(training, records, truth_features, TRUTH_FEATURES),
+        "visible_readout": _fit_truth_readout(training, records, visible_features, VISIBLE_FEATURES),
+    }
     candidates = np.asarray(replay.thresholds)
     scored = group_policy_scores(replay, groups, truth)
     for name, scores in scored.items():
-        choices = [
-            GraspChoice(
-                readout.choose(records[r.episode], candidates), truth[r.episode].low, truth[r.episode].high
-            )
-            for r in groups[name]
-            if r.episode in truth
-        ]
-        scores["truth_readout"] = score_policy(choices, replay.thresholds).to_json()
-        seen = [
-            GraspChoice(
-                visible.choose(records[r.episode], candidates), truth[r.episode].low, truth[r.episode].high
-            )
-            for r in groups[name]
-            if r.episode in truth
-        ]
-        scores["visible_readout"] = score_policy(seen, replay.thresholds).to_json()
+        for policy, readout in readouts.items():
+            choices = [
+                GraspChoice(
+                    readout.choose(records[r.episode], candidates),
+                    truth[r.episode].low,
+                    truth[r.episode].high,
+                )
+                for r in groups[name]
+                if r.episode in truth
+            ]
+            scores[policy] = score_policy(choices, replay.thresholds).to_json()
     return scored
 
 
