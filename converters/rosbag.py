@@ -96,6 +96,7 @@ PHASE_EVENTS = {f"{p}_{edge}" for p in contract.PHASES for edge in ("start", "en
 # marks by the transport latency; image stamps are capture times. Frames captured up to this
 # long before an event's bag time still belong to the phase it starts (less than a 30 Hz period).
 PHASE_SLACK_NS = 25_000_000
+EVENT_ROLES = frozenset({"phase", "label", "decision"})  # std_msgs/String events, no header
 
 
 def _is_ros2_bag(path: Path) -> bool:
@@ -596,7 +597,7 @@ class RosbagConverter:
                 depth, depth_note = None, None
                 if "max_depth" not in roles:  # the bag publishes none: estimate it from the frames
                     depth, depth_note = self._depth_estimator(bag, reader, roles)
-                grasp = _GraspWriter(writer, bag, roles, self.topic_map.sensor_names, depth)
+                grasp = _GraspWriter(writer, bag, roles, self.topic_map.sensor_names, depth, start_ns)
                 for connection, log_ns, raw in reader.messages(
                     connections=connections, start=start_ns - PHASE_SLACK_NS, stop=end_ns + 1
                 ):
@@ -757,8 +758,12 @@ class _GraspWriter:
         roles: dict[str, str],
         names: dict[str, str],
         depth: DepthEstimator | None = None,
+        start_ns: int = 0,
     ) -> None:
         self.writer, self.bag, self.roles, self.names, self.depth = writer, bag, roles, names, depth
+        # Sensor frames are read from PHASE_SLACK_NS before the grasp (their capture may precede
+        # its first event); events are not: the previous grasp's label sits just before it.
+        self.start_ns = start_ns
         self.by_topic = {topic: role for role, topic in roles.items()}
         self.phases: dict[str, list[int]] = {}
         self.gelsight_stamps: list[int] = []
@@ -772,6 +777,8 @@ class _GraspWriter:
     def add(self, bag_topic: str, log_ns: int, message: Any, msgtype: str) -> None:
         """Write one bag message as its role's episode message (phase events are kept for later)."""
         role = self.by_topic[bag_topic]
+        if role in EVENT_ROLES and log_ns < self.start_ns:
+            return
         where = f"{bag_topic} at log time {log_ns}"
         topic = _episode_topic(role)
         writer = self.writer

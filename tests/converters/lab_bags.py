@@ -65,7 +65,7 @@ def write_lab_bag(
     contacts: Sequence[tuple[int, int]],
     storage: str = "ros1",
     joints: bool = False,
-    labels: bool = False,
+    labels: bool | Sequence[dict[str, Any]] = False,
     gelsight_topic: str = "/gelsight/image/compressed",
     extra_gelsights: Sequence[str] = (),
     extra_cameras: Sequence[tuple[str, int]] = (),
@@ -79,7 +79,8 @@ def write_lab_bag(
 ) -> LabBag:
     """`frames` frames at 30 Hz; the GelSight is pressed during each (onset, release) frame range
     of `contacts`. `extra_cameras` are (topic, every n-th frame); `unmapped` topics carry
-    std_msgs/String. With `labels`, a /grasp/label follows each release. `depth_encoding` is a
+    std_msgs/String. With `labels`, a /grasp/label follows each release (a safe kiwi, or the
+    given label of each contact in turn). `depth_encoding` is a
     raw encoding or "compressedDepth" (on /camera/aligned_depth_to_color/image_raw/compressedDepth);
     `gelsight_format` a CompressedImage format string (its codec png or jpeg); `compression`
     "bz2"/"lz4" (ROS 1 chunks) or "file"/"message" (ROS 2 zstd). `dropped_gelsight_frames` are
@@ -219,8 +220,10 @@ def write_lab_bag(
                 put("/joint_states", message, stamp)
             for topic in unmapped:
                 put(topic, types["std_msgs/msg/String"](data=f"tf {frame}"), stamp)
-            if labels and any(frame == release + 3 for _, release in contacts):
-                text = json.dumps({"outcome": "safe", "threshold": 8.0, "object": "kiwi"})
+            released = [i for i, (_, release) in enumerate(contacts) if frame == release + 3]
+            if labels and released:
+                label = labels[released[0]] if not isinstance(labels, bool) else None
+                text = json.dumps(label or {"outcome": "safe", "threshold": 8.0, "object": "kiwi"})
                 put("/grasp/label", types["std_msgs/msg/String"](data=text), stamp)
     return result
 

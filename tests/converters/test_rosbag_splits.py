@@ -106,6 +106,30 @@ def test_label_topic_without_phases_splits_and_infers_the_phases(tmp_path: Path)
     ]
 
 
+def test_each_label_split_episode_holds_only_its_own_label(tmp_path: Path) -> None:
+    """The read window opens PHASE_SLACK_NS before a grasp for its sensor frames; the previous
+    grasp's label, published just before, must not come with them."""
+    labels = [
+        {"outcome": "safe", "threshold": 6.0, "object": "apple"},
+        {"outcome": "slip", "threshold": 9.0, "object": "kiwi"},
+        {"outcome": "damage", "threshold": 12.0, "object": "lemon"},
+    ]
+    bag = write_lab_bag(
+        tmp_path / "lab.bag", frames=200, contacts=[(10, 50), (70, 110), (130, 170)], labels=labels
+    )
+    episodes = _convert(tmp_path, bag.path)
+    assert [e.info["grasp_split"] for e in episodes] == ["label"] * 3
+    by_object = {e.info["object_class"]: e for e in episodes}
+    for label in labels:
+        episode = by_object[str(label["object"])]
+        stored = [m.message for m in episode.messages() if m.topic == "/grasp/label"]
+        assert len(stored) == 1 and episode.grasp_label is not None, episode.path
+        assert (episode.grasp_label.outcome, episode.grasp_label.force_threshold) == (
+            label["outcome"],
+            label["threshold"],
+        )
+
+
 def test_phase_split_of_vtlog_bags_is_unchanged_and_explicit_phase_needs_the_topic(tmp_path: Path) -> None:
     make_bag(tmp_path / "run.bag", grasps=2)
     summary = convert_sources([tmp_path / "run.bag"], tmp_path / "out", jobs=1, progress=False, split="phase")
