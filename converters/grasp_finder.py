@@ -9,6 +9,8 @@ Pure signal logic: the rosbag converter reads the bag and hands the series in.
 
 from __future__ import annotations
 
+import math
+import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -67,8 +69,11 @@ def _spans(active_enter: np.ndarray, active_stay: np.ndarray) -> list[Span]:
     return spans
 
 
-def gripper_spans(widths: Sequence[float]) -> list[Span]:
-    """Closing-to-opening spans of a gripper's opening width (metres); [] if it never closed."""
+def gripper_spans(widths: Sequence[float], *, closing_rises: bool = False) -> list[Span]:
+    """Closing-to-opening spans of a gripper's opening width (metres); [] if it never closed.
+    `closing_rises`: the joint grows as the gripper closes (a finger angle, as a Robotiq's)."""
+    if closing_rises:
+        widths = [-w for w in widths]
     values = np.asarray(widths, dtype=np.float64)
     values = values[np.isfinite(values)] if len(values) else values
     if len(values) < MIN_SPAN_SAMPLES:
@@ -82,6 +87,61 @@ def gripper_spans(widths: Sequence[float]) -> list[Span]:
         closing = full < open_width - GRIPPER_ENTER * span
         closed = full < open_width - GRIPPER_LEAVE * span
     return _spans(closing, closed)
+
+
+# Words in the names of a gripper's joints in a JointState that also carries an arm's joints.
+GRIPPER_JOINT_WORDS = ("finger", "gripper")
+
+
+def _same_but_side(first: str, second: str) -> bool:
+    """Two joint names that differ only by a digit or left/right (a parallel gripper's fingers)."""
+
+    def bare(name: str) -> str:
+        return re.sub(r"\d|left|right|_l\b|_r\b", "", name.lower())
+
+    return first != second and bare(first) == bare(second)
+
+
+def choose_gripper_joints(
+    names: Sequence[str], positions: int, configured: Sequence[str] = ()
+) -> tuple[str, ...]:
+    """The joints of a JointState (its `names`, `positions` values) whose positions, summed, are
+    the gripper's width: `configured` (the topic map's `gripper_joint`), else the only joint,
+    else the one joint named like a gripper's, or the two fingers of a parallel gripper (a
+    Panda's finger_joint1 and 2). ValueError saying what to name otherwise."""
+    listed = ", ".join(names[:12]) + (", ..." if len(names) > 12 else "")
+    if configured:
+        missing = [n for n in configured if n not in names]
+        if missing:
+            raise ValueError(
+                f"has no joint {', '.join(missing)} (gripper_joint); its joints: {listed or 'none'}"
+            )
+        return tuple(configured)
+    if len(names) == 1 or (not names and positions == 1):
+        return tuple(names) or ("",)
+    like = [n for n in names if any(word in n.lower() for word in GRIPPER_JOINT_WORDS)]
+    if len(like) == 1 or (len(like) == 2 and _same_but_side(*like)):
+        return tuple(like)
+    raise ValueError(
+        f"has {len(names) or positions} joints ({listed or 'unnamed'}) and no single gripper joint among "
+        "them; name it in the topic map: gripper_joint: NAME (a list is summed, e.g. both fingers)"
+    )
+
+
+def gripper_width(names: Sequence[str], positions: Sequence[float], joints: Sequence[str]) -> float:
+    """The summed position of `joints` in one JointState; NaN where one has no position."""
+    if joints == ("",):
+        return float(positions[0]) if len(positions) == 1 else math.nan
+    total = 0.0
+    for joint in joints:
+        try:
+            index = list(names).index(joint)
+        except ValueError:
+            return math.nan
+        if index >= len(positions):
+            return math.nan
+        total += float(positions[index])
+    return total
 
 
 def grey_small(pixels: np.ndarray) -> np.ndarray:

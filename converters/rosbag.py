@@ -56,8 +56,11 @@ from converters.grasp_finder import (
     REFERENCE_FRAMES,
     ContactSignal,
     ContactTracker,
+    Span,
+    choose_gripper_joints,
     grey_small,
     gripper_spans,
+    gripper_width,
     protocol_phases,
 )
 from converters.ros_images import StoredImage, pixels, stored_image
@@ -262,6 +265,8 @@ class _Scan:
     log_times: dict[str, list[int]] = field(default_factory=dict)
     joint_log: list[int] = field(default_factory=list)
     joint_width: list[float] = field(default_factory=list)
+    gripper_joints: tuple[str, ...] = ()  # whose summed position is the width (grasp_finder)
+    gripper_problem: str | None = None  # why no joint could be chosen
     gel_log: list[int] = field(default_factory=list)
     gel_capture: list[int] = field(default_factory=list)
     contact: ContactTracker = field(default_factory=ContactTracker)
@@ -346,6 +351,8 @@ class RosbagConverter:
                     "grasp_split": plan.strategy,
                     "bag_summary": plan.summary,
                 }
+                if plan.gripper_joints:
+                    details["gripper_joints"] = json.dumps(plan.gripper_joints)
                 if window.inferred is not None:
                     details["inferred"] = json.dumps(window.inferred, sort_keys=True)
                     details["onset_ns"] = str(window.onset_ns)
@@ -389,7 +396,13 @@ class RosbagConverter:
             roles = self._roles(bag, reader)
             # Phase events alone place the phases; every other split infers them from contact.
             infer_phases = "phase" not in roles or self.split in ("gripper", "contact")
-            scan = _scan(bag, reader, roles, tactile=infer_phases, joints=self.split in ("auto", "gripper"))
+            scan = _scan(
+                bag,
+                reader,
+                roles,
+                tactile=infer_phases,
+                named_joints=self.topic_map.gripper_joints,
+            )
             bag_start, bag_end = reader.start_time, reader.end_time
             present = {c.topic: (c.msgtype, c.msgcount) for c in reader.connections}
         finally:
@@ -402,7 +415,7 @@ class RosbagConverter:
         salvaged = describe_salvage(reader)
         if salvaged:
             summary += f"; cut short: {salvaged}"
-        return BagPlan(roles, strategy, windows, summary, dropped)
+        return BagPlan(roles, strategy, windows, summary, dropped, scan.gripper_joints)
 
     def _split(
         self,
@@ -416,7 +429,9 @@ class RosbagConverter:
         """The strategy used and its windows (SourceFormatError when it finds no grasp)."""
         strategy = self.split
         contact = scan.contact.signal() if infer_phases else None
-        gripper = gripper_spans(scan.joint_width)
+        if scan.gripper_problem and not scan.joint_width:
+            raise SourceFormatError(scan.gripper_problem, path=bag)
+        gripper, closing_rises = _gripper_grasps(scan, contact)
         if strategy == "auto":
             if "phase" in roles:
                 strategy = "phase"
@@ -459,16 +474,23 @@ class RosbagConverter:
                     path=bag,
                 )
             if not gripper:
+                why = (
+                    f"its JointState carries no position of {' + '.join(scan.gripper_joints) or 'any joint'}"
+                    if not scan.joint_width
+                    else f"its width varies by less than {GRIPPER_MIN_RANGE_M * 1000:g} mm"
+                )
                 raise SourceFormatError(
-                    f"the gripper on {roles['gripper_state']} never closed (its width varies by less "
-                    f"than {GRIPPER_MIN_RANGE_M * 1000:g} mm); try --split contact",
+                    f"the gripper on {roles['gripper_state']} never closed ({why}); try --split contact",
                     path=bag,
                 )
             windows = [
                 _Window(scan.joint_log[s.first], scan.joint_log[s.last] + PHASE_SLACK_NS, "unknown", None)
                 for s in gripper
             ]
-            return strategy, [_with_protocol_phases(w, scan, contact, "gripper") for w in windows]
+            closing = "gripper closing" + (
+                f" ({' + '.join(scan.gripper_joints)} rising)" if closing_rises else ""
+            )
+            return strategy, [_with_protocol_phases(w, scan, contact, "gripper", closing) for w in windows]
         if strategy == "contact":
             spans = contact.spans()
             if not spans:
@@ -598,6 +620,7 @@ class RosbagConverter:
                 if "max_depth" not in roles:  # the bag publishes none: estimate it from the frames
                     depth, depth_note = self._depth_estimator(bag, reader, roles)
                 grasp = _GraspWriter(writer, bag, roles, self.topic_map.sensor_names, depth, start_ns)
+                grasp.gripper_joints = tuple(json.loads(episode.details.get("gripper_joints", "[]")))
                 for connection, log_ns, raw in reader.messages(
                     connections=connections, start=start_ns - PHASE_SLACK_NS, stop=end_ns + 1
                 ):
@@ -649,10 +672,16 @@ class BagPlan:
     windows: list[_Window]
     summary: str
     dropped: dict[str, tuple[str, int]]  # topic -> (type, message count) of topics with no role
+    gripper_joints: tuple[str, ...] = ()  # the JointState joints summed into the gripper's width
 
 
 def _scan(
-    bag: Path, reader: AnyReader | SalvagedBag, roles: dict[str, str], *, tactile: bool, joints: bool
+    bag: Path,
+    reader: AnyReader | SalvagedBag,
+    roles: dict[str, str],
+    *,
+    tactile: bool,
+    named_joints: tuple[str, ...] = (),
 ) -> _Scan:
     """One pass over the role topics: event strings, log times, gripper widths and, when the
     phases are to be inferred, every GelSight frame small and grey for the contact signal."""
@@ -671,10 +700,19 @@ def _scan(
         if topic in kinds:
             message: Any = reader.deserialize(raw, connection.msgtype)
             scan.events.append((kinds[topic], log_ns, str(message.data)))
-        elif joints and topic == roles.get("gripper_state"):
+        elif topic == roles.get("gripper_state"):
             message = reader.deserialize(raw, connection.msgtype)
-            scan.joint_log.append(log_ns)
-            scan.joint_width.append(float(message.position[0]) if len(message.position) else math.nan)
+            names = [str(n) for n in message.name]
+            if not scan.gripper_joints:
+                try:
+                    scan.gripper_joints = choose_gripper_joints(names, len(message.position), named_joints)
+                except ValueError as err:
+                    scan.gripper_problem = scan.gripper_problem or f"the JointState on {topic} {err}"
+                    continue
+            width = gripper_width(names, message.position, scan.gripper_joints)
+            if not math.isnan(width):  # a message of other joints on a shared /joint_states
+                scan.joint_log.append(log_ns)
+                scan.joint_width.append(width)
         elif tactile and topic == roles["gelsight"]:
             message = reader.deserialize(raw, connection.msgtype)
             where = f"{topic} at log time {log_ns}"
@@ -687,10 +725,31 @@ def _scan(
                 ) from err
             scan.gel_log.append(log_ns)
             scan.gel_capture.append(_stamp(message, log_ns))
+    if scan.gripper_joints:
+        scan.gripper_problem = None
     return scan
 
 
-def _with_protocol_phases(window: _Window, scan: _Scan, contact: ContactSignal, found_by: str) -> _Window:
+def _gripper_grasps(scan: _Scan, contact: ContactSignal | None) -> tuple[list[Span], bool]:
+    """The gripper's closing-to-opening spans and whether its joint rises as it closes: a width
+    falls, a finger angle (a Robotiq's finger_joint) rises. The way whose spans hold more
+    tactile contact wins; without contact, a width is assumed."""
+    falling = gripper_spans(scan.joint_width)
+    rising = gripper_spans(scan.joint_width, closing_rises=True)
+    if contact is None or not contact.has_contact or not rising:
+        return falling, False
+    touching = [scan.gel_log[i] for s in contact.spans() for i in range(s.first, s.last + 1)]
+
+    def held(spans: list[Span]) -> int:
+        windows = [(scan.joint_log[s.first], scan.joint_log[s.last]) for s in spans]
+        return sum(any(a <= t <= b for a, b in windows) for t in touching)
+
+    return (rising, True) if held(rising) > held(falling) else (falling, False)
+
+
+def _with_protocol_phases(
+    window: _Window, scan: _Scan, contact: ContactSignal, found_by: str, closing: str = "gripper closing"
+) -> _Window:
     """`window` with the capture time of its pinch's first GelSight frame (tactile contact onset
     inside the window, else its first frame) and how each boundary was found."""
     inside = [i for i, log_ns in enumerate(scan.gel_log) if window.start_ns <= log_ns <= window.end_ns]
@@ -707,7 +766,7 @@ def _with_protocol_phases(window: _Window, scan: _Scan, contact: ContactSignal, 
         "slide": f"the next {PROTOCOL_FRAMES} GelSight frames (paper protocol)",
     }
     if found_by == "gripper":
-        inferred["grasp_start"] = "gripper closing"
+        inferred["grasp_start"] = closing
     return replace(
         window, onset_ns=scan.gel_capture[inside[0] if onset is None else onset], inferred=inferred
     )
@@ -764,6 +823,7 @@ class _GraspWriter:
         # Sensor frames are read from PHASE_SLACK_NS before the grasp (their capture may precede
         # its first event); events are not: the previous grasp's label sits just before it.
         self.start_ns = start_ns
+        self.gripper_joints: tuple[str, ...] = ()  # whose summed position is the width
         self.by_topic = {topic: role for role, topic in roles.items()}
         self.phases: dict[str, list[int]] = {}
         self.gelsight_stamps: list[int] = []
@@ -815,8 +875,12 @@ class _GraspWriter:
                 if self.depth is not None:
                     self._write_depth(image, frame_id, capture_ns, log_ns)
         elif role == "gripper_state":
-            width = float(message.position[0]) if len(message.position) else math.nan
-            effort = float(message.effort[0]) if len(message.effort) else 0.0
+            names = [str(n) for n in message.name]
+            width = gripper_width(names, message.position, self.gripper_joints or ("",))
+            if math.isnan(width):  # a message of other joints (an arm's) on a shared /joint_states
+                return
+            first = names.index(self.gripper_joints[0]) if names and self.gripper_joints[0] else 0
+            effort = float(message.effort[first]) if first < len(message.effort) else 0.0
             writer.write(
                 topic,
                 messages.GripperState(width_m=width, effort=effort),

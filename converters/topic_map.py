@@ -5,6 +5,7 @@ gelsight: /gelsight/image_raw          # a topic, or a list of candidates (first
 camera_color: /camera/color/image_raw
 camera_depth: /camera/aligned_depth_to_color/image_raw
 gripper_state: /gripper/joint_states
+gripper_joint: panda_finger_joint1     # which joint(s) of it are the gripper (a list is summed)
 max_depth: /gelsight/max_depth
 phase: /grasp/phase
 label: /grasp/label
@@ -87,6 +88,8 @@ class TopicMap:
     topics: dict[str, tuple[str, ...]] = field(default_factory=lambda: dict(DEFAULT_TOPICS))
     extra_sensors: dict[str, str] = field(default_factory=dict)
     sensor_names: dict[str, str] = field(default_factory=dict)  # role -> the map's sensor name
+    # The JointState joints whose summed position is the gripper's width (none: found by name).
+    gripper_joints: tuple[str, ...] = ()
 
     def resolve(self, present: set[str]) -> dict[str, str]:
         """Role -> the first of its candidate topics present in a bag."""
@@ -132,7 +135,16 @@ def load_topic_map(path: Path) -> TopicMap:
     topics = dict(DEFAULT_TOPICS)
     extra: dict[str, str] = {}
     names: dict[str, str] = {}
+    joints: tuple[str, ...] = ()
     for role, value in document.items():
+        if role == "gripper_joint":
+            if isinstance(value, str):
+                joints = (value,)
+            elif isinstance(value, list) and value and all(isinstance(v, str) for v in value):
+                joints = tuple(value)
+            else:
+                raise SourceFormatError("gripper_joint needs a joint name or a list of them", path=path)
+            continue
         if role in ("gelsight", "cameras") and isinstance(value, dict):
             pairs = _sensor_names(path, role, value)
             main_role = "gelsight" if role == "gelsight" else "camera_color"
@@ -148,7 +160,7 @@ def load_topic_map(path: Path) -> TopicMap:
                     names[extra_role] = name
             continue
         if role not in DEFAULT_TOPICS:
-            known = ", ".join((*DEFAULT_TOPICS, "cameras"))
+            known = ", ".join((*DEFAULT_TOPICS, "cameras", "gripper_joint"))
             raise SourceFormatError(f"unknown role {role!r}; roles: {known}", path=path)
         if value is None:
             topics[role] = ()
@@ -158,4 +170,4 @@ def load_topic_map(path: Path) -> TopicMap:
             topics[role] = tuple(value)
         else:
             raise SourceFormatError(f"role {role!r} needs a topic name or a list of them", path=path)
-    return TopicMap(topics, extra, names)
+    return TopicMap(topics, extra, names, joints)

@@ -65,6 +65,7 @@ def write_lab_bag(
     contacts: Sequence[tuple[int, int]],
     storage: str = "ros1",
     joints: bool = False,
+    joint_layout: str = "width",
     labels: bool | Sequence[dict[str, Any]] = False,
     gelsight_topic: str = "/gelsight/image/compressed",
     extra_gelsights: Sequence[str] = (),
@@ -84,7 +85,10 @@ def write_lab_bag(
     raw encoding or "compressedDepth" (on /camera/aligned_depth_to_color/image_raw/compressedDepth);
     `gelsight_format` a CompressedImage format string (its codec png or jpeg); `compression`
     "bz2"/"lz4" (ROS 1 chunks) or "file"/"message" (ROS 2 zstd). `dropped_gelsight_frames` are
-    left out of the GelSight stream (a gap)."""
+    left out of the GelSight stream (a gap). `joint_layout`: "width" (one finger_joint, the
+    opening in metres), "panda" (an arm's 7 moving joints, then panda_finger_joint1 and 2, each
+    half the opening), "robotiq" (one finger_joint, an angle that rises as it closes) or "arm"
+    (7 joints, none a gripper's)."""
     from rosbags.typesys import Stores, get_typestore
 
     ros1 = storage == "ros1"
@@ -210,12 +214,23 @@ def write_lab_bag(
                 if frame % every == 0:
                     put(topic, raw(stamp, "bgr8", colour, "wrist_camera"), stamp)
             if joints:
+                arm = [f"panda_joint{i}" for i in range(1, 8)]
+                swing = [0.3 * np.sin(frame / 20 + i) for i in range(7)]
+                names, values = {
+                    "width": (["finger_joint"], [width_at(frame)]),
+                    "panda": (
+                        [*arm, "panda_finger_joint1", "panda_finger_joint2"],
+                        [*swing, *[width_at(frame) / 2] * 2],
+                    ),
+                    "robotiq": (["finger_joint"], [0.8 * (OPEN_M - width_at(frame)) / (OPEN_M - HELD_M)]),
+                    "arm": (arm, swing),
+                }[joint_layout]
                 message = types["sensor_msgs/msg/JointState"](
                     header=header(stamp, ""),
-                    name=["finger_joint"],
-                    position=np.array([width_at(frame)]),
-                    velocity=np.array([0.0]),
-                    effort=np.array([2.0]),
+                    name=names,
+                    position=np.array(values),
+                    velocity=np.zeros(len(values)),
+                    effort=np.full(len(values), 2.0),
                 )
                 put("/joint_states", message, stamp)
             for topic in unmapped:

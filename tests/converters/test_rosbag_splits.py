@@ -87,6 +87,44 @@ def test_gripper_split_uses_the_joint_state_closing(tmp_path: Path) -> None:
         assert json.loads(episode.info["inferred"])["grasp_start"] == "gripper closing"
 
 
+@pytest.mark.parametrize(
+    ("layout", "gripper_map", "closing"),
+    [
+        ("panda", "", "gripper closing"),  # the fingers found by name among the arm's joints
+        ("panda", "gripper_joint: [panda_finger_joint1, panda_finger_joint2]\n", "gripper closing"),
+        ("robotiq", "", "gripper closing (finger_joint rising)"),
+    ],
+)
+def test_gripper_split_finds_the_gripper_joint_and_which_way_it_closes(
+    tmp_path: Path, layout: str, gripper_map: str, closing: str
+) -> None:
+    bag = write_lab_bag(
+        tmp_path / "grip.bag", frames=200, contacts=[(20, 80), (130, 185)], joints=True, joint_layout=layout
+    )
+    topic_map = KIWI_MAP + "gripper_state: /joint_states\n" + gripper_map
+    episodes = _convert(tmp_path, bag.path, topic_map=topic_map)
+    assert [e.info["grasp_split"] for e in episodes] == ["gripper", "gripper"]
+    for episode, onset in zip(episodes, (20, 130), strict=True):
+        assert _first_frame(episode, "gelsight", "pinch") == bag.frame_stamp(onset)
+        assert json.loads(episode.info["inferred"])["grasp_start"] == closing
+        widths = [m.message.width_m for m in episode.messages() if m.topic == "/gripper/state"]
+        if layout == "panda":  # the two fingers' positions summed: the opening in metres
+            assert min(widths) == pytest.approx(0.05) and max(widths) <= 0.085 + 1e-9
+
+
+def test_a_joint_state_with_no_gripper_joint_says_to_name_it(tmp_path: Path) -> None:
+    bag = write_lab_bag(tmp_path / "arm.bag", frames=80, contacts=[(20, 60)], joints=True, joint_layout="arm")
+    mapping = tmp_path / "map.yaml"
+    mapping.write_text(KIWI_MAP + "gripper_state: /joint_states\n")
+    summary = convert_sources([bag.path], tmp_path / "out", jobs=1, progress=False, topic_map=mapping)
+    assert not summary.ok and not (tmp_path / "out").exists()
+    message = summary.failed[0].message
+    assert "7 joints (panda_joint1" in message and "gripper_joint: NAME" in message, message
+    mapping.write_text(KIWI_MAP + "gripper_state: /joint_states\ngripper_joint: wrist\n")
+    summary = convert_sources([bag.path], tmp_path / "out", jobs=1, progress=False, topic_map=mapping)
+    assert not summary.ok and "has no joint wrist (gripper_joint)" in summary.failed[0].message
+
+
 def test_none_keeps_the_whole_bag(tmp_path: Path) -> None:
     bag = write_lab_bag(tmp_path / "all.bag", frames=150, contacts=[(20, 60), (90, 140)])
     [episode] = _convert(tmp_path, bag.path, split="none")
