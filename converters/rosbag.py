@@ -385,6 +385,20 @@ class RosbagConverter:
                     "name it in a --topic-map YAML",
                     path=bag,
                 )
+        counts = Counter[str]()
+        for connection in reader.connections:
+            counts[connection.topic] += connection.msgcount
+        if not sum(counts.values()):
+            raise SourceFormatError(
+                "the bag holds no messages (its topics are declared, none was recorded)", path=bag
+            )
+        for role in ("gelsight", "camera_color"):
+            if not counts[roles[role]]:
+                raise SourceFormatError(
+                    f"topic {roles[role]} ({role}) has no messages: the sensor published nothing while "
+                    "the bag recorded",
+                    path=bag,
+                )
         return roles
 
     def bag_plan(self, bag: Path, shown_as: str | None = None) -> BagPlan:
@@ -587,6 +601,8 @@ class RosbagConverter:
             first.append(_rgb(pixels(stored_image(bag, where, connection.msgtype, message, depth=False))))
             if len(first) == REFERENCE_FRAMES:
                 break
+        if not first:
+            raise SourceFormatError(f"topic {roles['gelsight']} (gelsight) has no messages", path=bag)
         no_contact = np.median(np.stack(first), axis=0).astype(np.uint8)
         if self.gelsight_calibration is None:
             return DepthEstimator(no_contact), (

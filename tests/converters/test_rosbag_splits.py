@@ -199,3 +199,20 @@ def test_a_bag_without_any_grasp_says_what_to_do(tmp_path: Path, split: str, exp
     )
     assert not summary.ok and not (tmp_path / "out").exists()
     assert expected in summary.failed[0].message and "idle.bag" in summary.failed[0].message
+
+
+@pytest.mark.parametrize("split", ["auto", "none"])
+def test_an_empty_bag_or_a_silent_gelsight_is_refused_by_name(tmp_path: Path, split: str) -> None:
+    empty = write_lab_bag(tmp_path / "empty.bag", frames=0, contacts=[])
+    silent = write_lab_bag(tmp_path / "silent.bag", frames=40, contacts=[], dropped_gelsight_frames=range(40))
+    mapping = tmp_path / "map.yaml"
+    mapping.write_text(KIWI_MAP)
+    for bag, expected in (
+        (empty, "the bag holds no messages"),
+        (silent, "topic /gelsight/image/compressed (gelsight) has no messages"),
+    ):
+        summary = convert_sources(
+            [bag.path], tmp_path / "out", jobs=1, progress=False, topic_map=mapping, split=split
+        )
+        assert not summary.ok and not (tmp_path / "out").exists()
+        assert expected in summary.failed[0].message, summary.failed[0].message
