@@ -501,10 +501,14 @@ class RosbagConverter:
                 _Window(scan.joint_log[s.first], scan.joint_log[s.last] + PHASE_SLACK_NS, "unknown", None)
                 for s in gripper
             ]
+            last = [s.last == len(scan.joint_log) - 1 for s in gripper]
             closing = "gripper closing" + (
                 f" ({' + '.join(scan.gripper_joints)} rising)" if closing_rises else ""
             )
-            return strategy, [_with_protocol_phases(w, scan, contact, "gripper", closing) for w in windows]
+            return strategy, [
+                _with_protocol_phases(w, scan, contact, "gripper", closing, ends_with_recording=cut)
+                for w, cut in zip(windows, last, strict=True)
+            ]
         if strategy == "contact":
             spans = contact.spans()
             if not spans:
@@ -517,7 +521,12 @@ class RosbagConverter:
                 _Window(scan.gel_log[s.first], scan.gel_log[s.last] + PHASE_SLACK_NS, "unknown", None)
                 for s in spans
             ]
-            return strategy, [_with_protocol_phases(w, scan, contact, "contact") for w in windows]
+            return strategy, [
+                _with_protocol_phases(
+                    w, scan, contact, "contact", ends_with_recording=s.last == len(scan.gel_log) - 1
+                )
+                for w, s in zip(windows, spans, strict=True)
+            ]
         label_objects = [_label_object(text) for kind, _, text in scan.events if kind == "label"]
         whole = _Window(bag_start, bag_end, label_objects[-1] if label_objects else "unknown", None)
         if infer_phases:
@@ -764,28 +773,50 @@ def _gripper_grasps(scan: _Scan, contact: ContactSignal | None) -> tuple[list[Sp
 
 
 def _with_protocol_phases(
-    window: _Window, scan: _Scan, contact: ContactSignal, found_by: str, closing: str = "gripper closing"
+    window: _Window,
+    scan: _Scan,
+    contact: ContactSignal,
+    found_by: str,
+    closing: str = "gripper closing",
+    *,
+    ends_with_recording: bool = False,
 ) -> _Window:
     """`window` with the capture time of its pinch's first GelSight frame (tactile contact onset
-    inside the window, else its first frame) and how each boundary was found."""
+    inside the window, else its first frame) and how each boundary was found, the phases' real
+    frame counts among them; a grasp too short for a pinch and a slide gets a problem instead.
+    `ends_with_recording`: the gripper was still closed, or the sensor in contact, at its end."""
     inside = [i for i, log_ns in enumerate(scan.gel_log) if window.start_ns <= log_ns <= window.end_ns]
     if not inside:
         return window
     onset = contact.onset_within(inside[0], inside[-1])
+    first = inside[0] if onset is None else onset
+    phases = protocol_phases(inside[-1] + 1 - inside[0], first - inside[0])
+    if phases is None:
+        return replace(
+            window,
+            problem=f"grasp at bag time {window.start_ns / 1e9:.3f} s .. {window.end_ns / 1e9:.3f} s has "
+            f"{inside[-1] + 1 - first} GelSight frames from its pinch's start: a pinch and a slide need 2",
+        )
     pinch_from = "tactile contact onset" if onset is not None else "first GelSight frame (no contact seen)"
+    pinch, slide = (phases.pinch[1] + 1 - phases.pinch[0], phases.slide[1] + 1 - phases.slide[0])
+    short = f"; the paper's {PROTOCOL_FRAMES}: the grasp ends sooner"
+    end = {"gripper": "gripper opening", "contact": "tactile contact release"}.get(found_by, found_by)
+    if ends_with_recording:
+        still = "the gripper still closed" if found_by == "gripper" else "still in contact"
+        end = f"end of the recording ({still})"
     inferred = {
         "grasp_start": found_by if found_by != "contact" else "tactile contact onset",
-        "grasp_end": {"gripper": "gripper opening", "contact": "tactile contact release"}.get(
-            found_by, found_by
-        ),
-        "pinch": f"{PROTOCOL_FRAMES} GelSight frames from the {pinch_from} (paper protocol)",
-        "slide": f"the next {PROTOCOL_FRAMES} GelSight frames (paper protocol)",
+        "grasp_end": end,
+        "pinch": f"{pinch} GelSight frames from the {pinch_from} (paper protocol"
+        + (short if pinch < PROTOCOL_FRAMES else "")
+        + ")",
+        "slide": f"the next {slide} GelSight frames (paper protocol"
+        + (short if slide < PROTOCOL_FRAMES else "")
+        + ")",
     }
     if found_by == "gripper":
         inferred["grasp_start"] = closing
-    return replace(
-        window, onset_ns=scan.gel_capture[inside[0] if onset is None else onset], inferred=inferred
-    )
+    return replace(window, onset_ns=scan.gel_capture[first], inferred=inferred)
 
 
 def _count(number: int, noun: str) -> str:

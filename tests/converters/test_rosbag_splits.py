@@ -216,3 +216,29 @@ def test_an_empty_bag_or_a_silent_gelsight_is_refused_by_name(tmp_path: Path, sp
         )
         assert not summary.ok and not (tmp_path / "out").exists()
         assert expected in summary.failed[0].message, summary.failed[0].message
+
+
+def test_a_grasp_cut_by_the_end_of_the_recording_says_so_and_counts_its_frames(tmp_path: Path) -> None:
+    bag = write_lab_bag(tmp_path / "held.bag", frames=90, contacts=[(40, 89)], joints=True)
+    [episode] = _convert(tmp_path, bag.path, topic_map=KIWI_MAP + "gripper_state: /joint_states\n")
+    inferred = json.loads(episode.info["inferred"])
+    assert inferred["grasp_end"] == "end of the recording (the gripper still closed)"
+    pinch, slide = len(episode.frames("gelsight", "pinch")), len(episode.frames("gelsight", "slide"))
+    assert (pinch, slide) == (30, 20)
+    assert inferred["pinch"].startswith("30 GelSight frames from the tactile contact onset")
+    assert inferred["slide"].startswith("the next 20 GelSight frames") and "ends sooner" in inferred["slide"]
+    assert validate_episode(episode.path).ok
+
+
+def test_a_grasp_too_short_for_a_pinch_and_a_slide_is_refused(tmp_path: Path) -> None:
+    bag = write_lab_bag(tmp_path / "one.bag", frames=1, contacts=[])
+    mapping = tmp_path / "map.yaml"
+    mapping.write_text(KIWI_MAP)
+    summary = convert_sources(
+        [bag.path], tmp_path / "out", jobs=1, progress=False, topic_map=mapping, split="none"
+    )
+    assert not summary.ok and not (tmp_path / "out").exists()
+    assert (
+        "has 1 GelSight frames from its pinch's start: a pinch and a slide need 2"
+        in summary.failed[0].message
+    )
