@@ -103,6 +103,8 @@ def _raw(bag: Path, where: str, message: Any, depth: bool) -> StoredImage:
         )
     pixel_bytes, channels, _ = RAW_LAYOUT[encoding]
     data = bytes(message.data)
+    if width == 0 or height == 0:
+        raise SourceFormatError(f"{where}: {encoding} image is {width}x{height}: it has no pixels", path=bag)
     if step != width * pixel_bytes or len(data) != step * height:
         raise SourceFormatError(
             f"{where}: {encoding} image {width}x{height} with step {step} has {len(data)} bytes (padded rows are not supported)",

@@ -3,7 +3,10 @@ CompressedImage formats ROS drivers write, each stored as recorded."""
 
 from __future__ import annotations
 
+import re
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -13,6 +16,7 @@ from tests.converters.lab_bags import write_lab_bag
 from vtlog.episode import Episode, contract
 
 TOPIC_MAP = "gelsight: /gelsight/image/compressed\n"
+CAMERA = "/camera/color/image_raw"
 
 
 def _episode(tmp_path: Path, bag: Path) -> Episode:
@@ -22,6 +26,36 @@ def _episode(tmp_path: Path, bag: Path) -> Episode:
     assert summary.ok, summary.failed
     [path] = sorted((tmp_path / "out").rglob("*.mcap"))
     return Episode.open(path)
+
+
+def _conversion_failure(tmp_path: Path, bag: Path) -> str:
+    mapping = tmp_path / "map.yaml"
+    mapping.write_text(TOPIC_MAP)
+    summary = convert_sources([bag], tmp_path / "out", jobs=1, progress=False, topic_map=mapping)
+    assert len(summary.failed) == 1, summary
+    return summary.failed[0].message
+
+
+def _with_camera_changed(bag: Path, out: Path, change: Callable[[int, Any], None]) -> Path:
+    """A copy of ROS 1 `bag` in which `change(frame, message)` has edited each camera Image."""
+    from rosbags.highlevel import AnyReader
+    from rosbags.rosbag1 import Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    ts = get_typestore(Stores.ROS1_NOETIC)
+    with AnyReader([bag], default_typestore=ts) as reader, Writer(out) as writer:
+        connections = {
+            c.id: writer.add_connection(c.topic, c.msgtype, typestore=ts) for c in reader.connections
+        }
+        frame = 0
+        for connection, log_ns, raw in reader.messages():
+            if connection.topic == CAMERA:
+                message = reader.deserialize(raw, connection.msgtype)
+                change(frame, message)
+                frame += 1
+                raw = ts.serialize_ros1(message, connection.msgtype)
+            writer.write(connections[connection.id], log_ns, raw)
+    return out
 
 
 @pytest.mark.parametrize(
@@ -93,3 +127,18 @@ def test_32fc1_depth_is_shown_as_depth_in_metres(tmp_path: Path) -> None:
     frame = _episode(tmp_path, bag.path).frames("depth")[0]
     archetype = _image_archetype(rr, frame)
     assert isinstance(archetype, rr.DepthImage) and archetype.meter.pa_array.to_pylist() == [1.0]
+
+
+def _no_pixels(frame: int, message: Any) -> None:
+    message.width = message.height = message.step = 0
+    message.data = np.zeros(0, np.uint8)
+
+
+def test_an_image_without_pixels_is_refused_naming_topic_and_time(tmp_path: Path) -> None:
+    bag = write_lab_bag(tmp_path / "run.bag", frames=70, contacts=[(5, 65)])
+    empty = _with_camera_changed(bag.path, tmp_path / "empty.bag", _no_pixels)
+    message = _conversion_failure(tmp_path, empty)
+    found = re.search(
+        f"empty.bag: {CAMERA} at log time ([0-9]+): rgb8 image is 0x0: it has no pixels", message
+    )
+    assert found and int(found[1]) in {log_ns for _, log_ns in bag.times[CAMERA]}, message

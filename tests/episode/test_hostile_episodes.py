@@ -90,3 +90,23 @@ def test_frames_of_mixed_sizes_are_reported_by_validate_and_shown_by_info(tmp_pa
 def test_a_folder_is_not_an_episode(tmp_path: Path) -> None:
     with pytest.raises(EpisodeFileError, match="is a folder"):
         Episode.open(tmp_path)
+
+
+def test_raw_images_without_pixels_are_reported(tmp_path: Path) -> None:
+    import numpy as np
+
+    path = tmp_path / "episode.mcap"
+    write_test_episode(path, frames_per_phase=4, with_depth=False)
+    empty = tmp_path / "empty_camera.mcap"
+    with EpisodeWriter(empty) as writer:
+        writer.copy_from(path, exclude_topics=frozenset({contract.REALSENSE_COLOR}))
+        for frame in range(8):
+            writer.write_raw_image(
+                contract.REALSENSE_COLOR, np.zeros((0, 0, 3), np.uint8), encoding="rgb8",
+                frame_id="camera_color", capture_ns=contract.frame_time_ns(frame),
+            )  # fmt: skip
+    report = validate_episode(empty)
+    assert not report.ok and report.images_decoded == 8, report  # the 8 GelSight frames
+    first = report.problems[0]
+    assert first.startswith(f"{contract.REALSENSE_COLOR} message "), report.problems
+    assert first.endswith(f"(log time {contract.frame_time_ns(0)}): image is 0x0: it has no pixels"), first

@@ -84,6 +84,8 @@ def image_shape(schema_name: str, message: Any) -> tuple[ImageHeader | None, str
         return header, header.too_large()
     channels, item_size = RAW_LAYOUTS.get(message.encoding, (1, 1))
     header = ImageHeader(message.encoding, int(message.width), int(message.height), channels, 8 * item_size)
+    if header.pixels == 0:  # no bytes to disagree with, so it would decode to an empty array
+        return header, f"image is {header.width}x{header.height}: it has no pixels"
     return header, header.too_large()
 
 
