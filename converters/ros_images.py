@@ -2,8 +2,9 @@
 `format` strings ROS writes (image_transport's "jpeg", "png", "rgb8; jpeg compressed bgr8",
 compressed_depth_image_transport's "16UC1; compressedDepth png").
 
-Raw images keep their bytes and encoding (foxglove.RawImage, 32FC1 depth in metres as recorded);
-png and jpeg keep their bytes (foxglove.CompressedImage). A compressedDepth message is a 12-byte
+Raw images keep their bytes and encoding (foxglove.RawImage, 32FC1 depth in metres as recorded),
+less any padding a driver adds at the end of each row (step above width x pixel size); png and
+jpeg keep their bytes (foxglove.CompressedImage). A compressedDepth message is a 12-byte
 header (format, two depth-quantisation floats) before a 16-bit PNG; the PNG holds the depth in
 millimetres, so it is stored as the 16UC1 RawImage it decodes to (same values, same size).
 """
@@ -105,13 +106,29 @@ def _raw(bag: Path, where: str, message: Any, depth: bool) -> StoredImage:
     data = bytes(message.data)
     if width == 0 or height == 0:
         raise SourceFormatError(f"{where}: {encoding} image is {width}x{height}: it has no pixels", path=bag)
-    if step != width * pixel_bytes or len(data) != step * height:
+    declared = f"{encoding} image {width}x{height} with step {step}"
+    row = width * pixel_bytes
+    if step < row:
         raise SourceFormatError(
-            f"{where}: {encoding} image {width}x{height} with step {step} has {len(data)} bytes (padded rows are not supported)",
+            f"{where}: {declared}: a row of {width} pixels needs {row} bytes, more than the step", path=bag
+        )
+    expected = step * height
+    if len(data) < expected:
+        raise SourceFormatError(
+            f"{where}: {declared} has {len(data)} bytes, {expected - len(data)} fewer than height x step = "
+            f"{expected}: truncated",
+            path=bag,
+        )
+    if len(data) > expected:
+        raise SourceFormatError(
+            f"{where}: {declared} has {len(data)} bytes, {len(data) - expected} more than height x step = "
+            f"{expected}: its height or step is wrong",
             path=bag,
         )
     if pixel_bytes // channels > 1 and message.is_bigendian:
         raise SourceFormatError(f"{where}: big-endian {encoding} is not supported", path=bag)
+    if step > row:  # padded rows (a driver aligning each row): stored without the padding
+        data = np.frombuffer(data, np.uint8).reshape(height, step)[:, :row].tobytes()
     bits = 8 * (pixel_bytes // channels)
     return StoredImage(data, ImageHeader(encoding, width, height, channels, bits), encoding=encoding)
 

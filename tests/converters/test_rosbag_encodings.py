@@ -13,7 +13,7 @@ import pytest
 
 from converters.pipeline import convert_sources
 from tests.converters.lab_bags import write_lab_bag
-from vtlog.episode import Episode, contract
+from vtlog.episode import Episode, contract, validate_episode
 
 TOPIC_MAP = "gelsight: /gelsight/image/compressed\n"
 CAMERA = "/camera/color/image_raw"
@@ -142,3 +142,56 @@ def test_an_image_without_pixels_is_refused_naming_topic_and_time(tmp_path: Path
         f"empty.bag: {CAMERA} at log time ([0-9]+): rgb8 image is 0x0: it has no pixels", message
     )
     assert found and int(found[1]) in {log_ns for _, log_ns in bag.times[CAMERA]}, message
+
+
+def _padded(frame: int, message: Any) -> None:
+    """Each row padded with 8 bytes (as drivers aligning rows write them)."""
+    rows = np.asarray(message.data).reshape(message.height, message.step)
+    padding = np.full((message.height, 8), 0xAB, np.uint8)
+    message.step += 8
+    message.data = np.ascontiguousarray(np.concatenate([rows, padding], axis=1)).reshape(-1)
+
+
+@pytest.mark.parametrize("encoding", ["rgb8", "mono16"])
+def test_padded_rows_are_stored_without_their_padding(tmp_path: Path, encoding: str) -> None:
+    bag = write_lab_bag(tmp_path / "run.bag", colour_encoding=encoding, frames=70, contacts=[(5, 65)])
+    padded = _with_camera_changed(bag.path, tmp_path / "padded.bag", _padded)
+    episode = _episode(tmp_path, padded)
+    written = dict(zip(bag.times[CAMERA], bag.payloads[CAMERA], strict=True))
+    frames = episode.frames("camera")
+    assert frames and all(written[(f.capture_ns, f.log_time_ns)] == f.data for f in frames)
+    raw = next(iter(episode.messages(contract.REALSENSE_COLOR))).message
+    assert raw.step == raw.width * (3 if encoding == "rgb8" else 2)
+    assert validate_episode(episode.path).ok
+
+
+def _cut(frame: int, message: Any) -> None:
+    if frame == 20:
+        message.data = message.data[:-100]
+
+
+def _longer(frame: int, message: Any) -> None:
+    if frame == 20:
+        message.data = np.concatenate([message.data, np.zeros(96, np.uint8)])
+
+
+def _short_step(frame: int, message: Any) -> None:
+    message.step -= 3
+    message.data = message.data[: message.step * message.height]
+
+
+@pytest.mark.parametrize(
+    ("change", "expected"),
+    [
+        (_cut, "has 2204 bytes, 100 fewer than height x step = 2304: truncated"),
+        (_longer, "has 2400 bytes, 96 more than height x step = 2304: its height or step is wrong"),
+        (_short_step, "with step 93: a row of 32 pixels needs 96 bytes, more than the step"),
+    ],
+)
+def test_image_sizes_that_do_not_add_up_say_what_is_wrong(
+    tmp_path: Path, change: Callable[[int, Any], None], expected: str
+) -> None:
+    bag = write_lab_bag(tmp_path / "run.bag", frames=70, contacts=[(5, 65)])
+    broken = _with_camera_changed(bag.path, tmp_path / "broken.bag", change)
+    message = _conversion_failure(tmp_path, broken)
+    assert f"broken.bag: {CAMERA} at log time " in message and expected in message, message
