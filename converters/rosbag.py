@@ -26,6 +26,8 @@ from __future__ import annotations
 
 import json
 import math
+import statistics
+import struct
 from bisect import bisect_left
 from collections import Counter
 from collections.abc import Callable
@@ -38,6 +40,7 @@ import numpy as np
 import yaml
 from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
 from rosbags.highlevel import AnyReader
+from rosbags.interfaces import ConnectionExtRosbag1
 from rosbags.typesys import Stores, get_typestore
 from tqdm import tqdm
 
@@ -72,6 +75,7 @@ from converters.source_report import (
     stream_timing,
 )
 from converters.topic_map import (
+    COMPRESSED,
     IMAGE,
     SPLITS,
     TopicMap,
@@ -100,6 +104,11 @@ PHASE_EVENTS = {f"{p}_{edge}" for p in contract.PHASES for edge in ("start", "en
 # long before an event's bag time still belong to the phase it starts (less than a 30 Hz period).
 PHASE_SLACK_NS = 25_000_000
 EVENT_ROLES = frozenset({"phase", "label", "decision"})  # std_msgs/String events, no header
+# A stream whose header stamps sit this far from its bag times is stamped by another clock (sim
+# time, a device's boot clock) than the recorder's: its capture times are then its bag times,
+# or its frames could not be paired with the others' nor placed in their phases.
+OTHER_CLOCK_NS = 5_000_000_000
+HEADER_TYPES = frozenset({IMAGE, COMPRESSED, "sensor_msgs/msg/JointState"})  # a Header first
 
 
 def _is_ros2_bag(path: Path) -> bool:
@@ -269,6 +278,8 @@ class _Scan:
     gripper_problem: str | None = None  # why no joint could be chosen
     gel_log: list[int] = field(default_factory=list)
     gel_capture: list[int] = field(default_factory=list)
+    stamps: dict[str, list[int]] = field(default_factory=dict)  # header stamps (0: none) by topic
+    bag_time_topics: dict[str, str] = field(default_factory=dict)  # capture = bag time, and why
     contact: ContactTracker = field(default_factory=ContactTracker)
 
 
@@ -353,6 +364,8 @@ class RosbagConverter:
                 }
                 if plan.gripper_joints:
                     details["gripper_joints"] = json.dumps(plan.gripper_joints)
+                if plan.bag_time_topics:
+                    details["bag_time_topics"] = json.dumps(plan.bag_time_topics, sort_keys=True)
                 if window.inferred is not None:
                     details["inferred"] = json.dumps(window.inferred, sort_keys=True)
                     details["onset_ns"] = str(window.onset_ns)
@@ -429,7 +442,7 @@ class RosbagConverter:
         salvaged = describe_salvage(reader)
         if salvaged:
             summary += f"; cut short: {salvaged}"
-        return BagPlan(roles, strategy, windows, summary, dropped, scan.gripper_joints)
+        return BagPlan(roles, strategy, windows, summary, dropped, scan.gripper_joints, scan.bag_time_topics)
 
     def _split(
         self,
@@ -575,6 +588,9 @@ class RosbagConverter:
             report.streams.append(timing)
             report.problems.extend(_timing_problems(timing))
         report.roles = dict(roles)
+        for topic, why in sorted(plan.bag_time_topics.items() if plan else ()):
+            report.problems.append(f"{topic}: {why}; its capture times will be its bag times")
+            stamps[topic] = log_times.get(topic, [])  # as the conversion will pair them
         gel, cam = stamps.get(roles.get("gelsight", "")), stamps.get(roles.get("camera_color", ""))
         if gel and cam:
             error = largest_pairing_error_ns(gel, cam)
@@ -646,6 +662,8 @@ class RosbagConverter:
                     depth, depth_note = self._depth_estimator(bag, reader, roles)
                 grasp = _GraspWriter(writer, bag, roles, self.topic_map.sensor_names, depth, start_ns)
                 grasp.gripper_joints = tuple(json.loads(episode.details.get("gripper_joints", "[]")))
+                bag_time = json.loads(episode.details.get("bag_time_topics", "{}"))
+                grasp.bag_time_topics = frozenset(bag_time)
                 for connection, log_ns, raw in reader.messages(
                     connections=connections, start=start_ns - PHASE_SLACK_NS, stop=end_ns + 1
                 ):
@@ -671,6 +689,8 @@ class RosbagConverter:
                     facts["inferred"] = json.dumps(inferred, sort_keys=True)
                 if depth_note:
                     facts["gelsight_depth"] = depth_note
+                if bag_time:
+                    facts["capture_time_from_bag_time"] = json.dumps(bag_time, sort_keys=True)
                 info = episode.episode_info(**facts)
                 writer.add_metadata(contract.EPISODE_METADATA, info)
         finally:
@@ -698,6 +718,7 @@ class BagPlan:
     summary: str
     dropped: dict[str, tuple[str, int]]  # topic -> (type, message count) of topics with no role
     gripper_joints: tuple[str, ...] = ()  # the JointState joints summed into the gripper's width
+    bag_time_topics: dict[str, str] = field(default_factory=dict)  # capture time = bag time: why
 
 
 def _scan(
@@ -722,6 +743,8 @@ def _scan(
     for connection, log_ns, raw in bar:
         topic = connection.topic
         scan.log_times.setdefault(topic, []).append(log_ns)
+        if connection.msgtype in HEADER_TYPES:
+            scan.stamps.setdefault(topic, []).append(_raw_stamp(raw, connection))
         if topic in kinds:
             message: Any = reader.deserialize(raw, connection.msgtype)
             scan.events.append((kinds[topic], log_ns, str(message.data)))
@@ -752,7 +775,41 @@ def _scan(
             scan.gel_capture.append(_stamp(message, log_ns))
     if scan.gripper_joints:
         scan.gripper_problem = None
+    scan.bag_time_topics = _bag_time_topics(scan.log_times, scan.stamps)
+    if roles["gelsight"] in scan.bag_time_topics:
+        scan.gel_capture = list(scan.gel_log)
     return scan
+
+
+def _raw_stamp(raw: bytes, connection: Any) -> int:
+    """The header stamp (ns) of a serialized message that starts with a std_msgs/Header, read
+    from its bytes (decoding a whole image to learn its time would cost the scan its speed):
+    ROS 1 puts seq, then secs and nsecs; CDR its 4-byte encapsulation, then sec and nanosec."""
+    if len(raw) < 12:
+        return 0
+    if isinstance(connection.ext, ConnectionExtRosbag1):
+        sec, nanosec = struct.unpack_from("<II", raw, 4)
+    else:
+        sec, nanosec = struct.unpack_from("<iI" if raw[1] & 1 else ">iI", raw, 4)
+    return int(sec) * 1_000_000_000 + int(nanosec)
+
+
+def _bag_time_topics(log_times: dict[str, list[int]], stamps: dict[str, list[int]]) -> dict[str, str]:
+    """The streams whose capture times must be their bag times, and why: header stamps all zero,
+    or on another clock (their median distance to bag time over OTHER_CLOCK_NS)."""
+    found = {}
+    for topic, topic_stamps in stamps.items():
+        if not any(topic_stamps):
+            found[topic] = "its header stamps are all zero"
+            continue
+        offsets = [log - stamp for log, stamp in zip(log_times[topic], topic_stamps, strict=True) if stamp]
+        offset = statistics.median(offsets)
+        if abs(offset) > OTHER_CLOCK_NS:
+            found[topic] = (
+                f"its header stamps are {abs(offset) / 1e9:.1f} s {'before' if offset > 0 else 'after'} "
+                "bag time: another clock (sim time or the device's own)"
+            )
+    return found
 
 
 def _gripper_grasps(scan: _Scan, contact: ContactSignal | None) -> tuple[list[Span], bool]:
@@ -851,6 +908,8 @@ def _bag_summary(
         parts.append(f"{total} messages outside the grasps not kept ({names})")
     if infer_phases and any(w.inferred for w in windows):
         parts.append("pinch/slide inferred by the paper's protocol from contact onset")
+    for topic, why in sorted(scan.bag_time_topics.items()):
+        parts.append(f"capture time of {topic} from bag time ({why})")
     return "; ".join(parts)
 
 
@@ -871,6 +930,7 @@ class _GraspWriter:
         # its first event); events are not: the previous grasp's label sits just before it.
         self.start_ns = start_ns
         self.gripper_joints: tuple[str, ...] = ()  # whose summed position is the width
+        self.bag_time_topics: frozenset[str] = frozenset()  # capture time = bag time (other clock)
         self.by_topic = {topic: role for role, topic in roles.items()}
         self.phases: dict[str, list[int]] = {}
         self.gelsight_stamps: list[int] = []
@@ -889,8 +949,8 @@ class _GraspWriter:
         where = f"{bag_topic} at log time {log_ns}"
         topic = _episode_topic(role)
         writer = self.writer
+        capture_ns = log_ns if bag_topic in self.bag_time_topics else _stamp(message, log_ns)
         if _is_image_role(role):
-            capture_ns = _stamp(message, log_ns)
             image = stored_image(self.bag, where, msgtype, message, depth=role == "camera_depth")
             frame_id = self._frame_id(topic, role, message)
             if image.compressed:
@@ -931,7 +991,7 @@ class _GraspWriter:
             writer.write(
                 topic,
                 messages.GripperState(width_m=width, effort=effort),
-                capture_ns=_stamp(message, log_ns),
+                capture_ns=capture_ns,
                 log_ns=log_ns,
             )
         elif role == "max_depth":

@@ -66,6 +66,8 @@ def write_lab_bag(
     storage: str = "ros1",
     joints: bool = False,
     joint_layout: str = "width",
+    gelsight_clock_ns: int | None = None,
+    zero_stamps: bool = False,
     labels: bool | Sequence[dict[str, Any]] = False,
     gelsight_topic: str = "/gelsight/image/compressed",
     extra_gelsights: Sequence[str] = (),
@@ -88,7 +90,8 @@ def write_lab_bag(
     left out of the GelSight stream (a gap). `joint_layout`: "width" (one finger_joint, the
     opening in metres), "panda" (an arm's 7 moving joints, then panda_finger_joint1 and 2, each
     half the opening), "robotiq" (one finger_joint, an angle that rises as it closes) or "arm"
-    (7 joints, none a gripper's)."""
+    (7 joints, none a gripper's). `gelsight_clock_ns`: the GelSight stamps its frames by
+    another clock starting there (a device's boot clock); `zero_stamps`: every header stamp 0."""
     from rosbags.typesys import Stores, get_typestore
 
     ros1 = storage == "ros1"
@@ -133,6 +136,7 @@ def write_lab_bag(
     sequence = [0]
 
     def header(stamp: int, frame: str) -> Any:
+        stamp = 0 if zero_stamps else stamp
         time = types["builtin_interfaces/msg/Time"](sec=stamp // 10**9, nanosec=stamp % 10**9)
         sequence[0] += 1
         if ros1:
@@ -185,7 +189,10 @@ def write_lab_bag(
                 if frame in dropped_gelsight_frames:
                     continue
                 message = types[compressed](
-                    header=header(stamp, "gelsight_link"),
+                    header=header(
+                        stamp if gelsight_clock_ns is None else gelsight_clock_ns + frame * FRAME_NS,
+                        "gelsight_link",
+                    ),
                     format=gelsight_format,
                     data=np.frombuffer(data, np.uint8),
                 )

@@ -242,3 +242,25 @@ def test_a_grasp_too_short_for_a_pinch_and_a_slide_is_refused(tmp_path: Path) ->
         "has 1 GelSight frames from its pinch's start: a pinch and a slide need 2"
         in summary.failed[0].message
     )
+
+
+@pytest.mark.parametrize("clock", ["boot clock", "zero"])
+def test_stamps_of_another_clock_or_none_give_way_to_bag_time(tmp_path: Path, clock: str) -> None:
+    """A GelSight stamping by its boot clock, or a driver leaving stamps at zero: the frames'
+    capture times are their bag times, so the phases hold them and pair with the camera's."""
+    bag = write_lab_bag(
+        tmp_path / "clock.bag",
+        frames=90,
+        contacts=[(20, 80)],
+        gelsight_clock_ns=1_234_500_000_000 if clock == "boot clock" else None,
+        zero_stamps=clock == "zero",
+    )
+    [episode] = _convert(tmp_path, bag.path)
+    gel_topic = "/gelsight/image/compressed"
+    pinch = episode.frames("gelsight", "pinch")
+    assert len(pinch) == 30 and pinch[0].capture_ns == bag.times[gel_topic][20][1]  # its bag time
+    assert len(episode.frames("camera", "pinch")) >= 29
+    from_bag_time = json.loads(episode.info["capture_time_from_bag_time"])
+    assert gel_topic in from_bag_time
+    assert ("all zero" if clock == "zero" else "another clock") in from_bag_time[gel_topic]
+    assert validate_episode(episode.path).ok
