@@ -32,6 +32,7 @@ from bisect import bisect_left
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
+from itertools import pairwise
 from pathlib import Path
 from typing import Any
 
@@ -691,6 +692,10 @@ class RosbagConverter:
                     facts["gelsight_depth"] = depth_note
                 if bag_time:
                     facts["capture_time_from_bag_time"] = json.dumps(bag_time, sort_keys=True)
+                if grasp.out_of_order:
+                    facts[contract.CAPTURE_OUT_OF_ORDER] = json.dumps(
+                        dict(grasp.out_of_order), sort_keys=True
+                    )
                 info = episode.episode_info(**facts)
                 writer.add_metadata(contract.EPISODE_METADATA, info)
         finally:
@@ -910,6 +915,12 @@ def _bag_summary(
         parts.append("pinch/slide inferred by the paper's protocol from contact onset")
     for topic, why in sorted(scan.bag_time_topics.items()):
         parts.append(f"capture time of {topic} from bag time ({why})")
+    for topic, topic_stamps in sorted(scan.stamps.items()):
+        backwards = sum(b < a for a, b in pairwise(topic_stamps) if a and b)
+        if backwards and topic not in scan.bag_time_topics:
+            parts.append(
+                f"{topic}: {_count(backwards, 'frame')} stamped before the one before (kept as recorded)"
+            )
     return "; ".join(parts)
 
 
@@ -931,6 +942,10 @@ class _GraspWriter:
         self.start_ns = start_ns
         self.gripper_joints: tuple[str, ...] = ()  # whose summed position is the width
         self.bag_time_topics: frozenset[str] = frozenset()  # capture time = bag time (other clock)
+        # Per episode topic, frames stamped earlier than the one before (kept as recorded; a
+        # driver's threads can swap them), so validate knows they are the recording's own.
+        self.last_capture: dict[str, int] = {}
+        self.out_of_order: Counter[str] = Counter()
         self.by_topic = {topic: role for role, topic in roles.items()}
         self.phases: dict[str, list[int]] = {}
         self.gelsight_stamps: list[int] = []
@@ -950,6 +965,8 @@ class _GraspWriter:
         topic = _episode_topic(role)
         writer = self.writer
         capture_ns = log_ns if bag_topic in self.bag_time_topics else _stamp(message, log_ns)
+        if role not in EVENT_ROLES:
+            self._note_capture(topic, capture_ns)
         if _is_image_role(role):
             image = stored_image(self.bag, where, msgtype, message, depth=role == "camera_depth")
             frame_id = self._frame_id(topic, role, message)
@@ -1004,11 +1021,19 @@ class _GraspWriter:
             self.label = _parse_json(self.bag, where, str(message.data))
             writer.write(topic, _grasp_label(self.bag, where, self.label), capture_ns=log_ns)
 
+    def _note_capture(self, topic: str, capture_ns: int) -> None:
+        """Count a frame of `topic` stamped before the one before it (out_of_order)."""
+        if capture_ns < self.last_capture.get(topic, capture_ns):
+            self.out_of_order[topic] += 1
+        self.last_capture[topic] = capture_ns
+
     def _write_depth(self, image: StoredImage, frame_id: str, capture_ns: int, log_ns: int) -> None:
         """The estimated max depth (when calibrated) and contact mask of one GelSight frame."""
         assert self.depth is not None
         result = self.depth.estimate(_rgb(pixels(image)))
+        self._note_capture(contract.GELSIGHT_CONTACT, capture_ns)
         if result.max_depth_px is not None:
+            self._note_capture(contract.GELSIGHT_MAX_DEPTH, capture_ns)
             self.writer.write(
                 contract.GELSIGHT_MAX_DEPTH,
                 messages.MaxDepth(max_depth_px=result.max_depth_px),

@@ -43,7 +43,8 @@ def stream_timing(
     topic: str, msgtype: str, role: str | None, log_ns: Sequence[int], stamps: Sequence[int] | None
 ) -> StreamTiming:
     """Timing of a stream from its bag times and (where its messages have a header) stamps."""
-    times = list(stamps) if stamps else list(log_ns)
+    # In capture order: a driver's swapped frames are counted below, not as two gaps.
+    times = sorted(stamps) if stamps else list(log_ns)
     intervals = [b - a for a, b in pairwise(times)]
     rate = jitter = largest = None
     gaps = 0

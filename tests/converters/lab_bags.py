@@ -68,6 +68,7 @@ def write_lab_bag(
     joint_layout: str = "width",
     gelsight_clock_ns: int | None = None,
     zero_stamps: bool = False,
+    early_stamped_frames: Sequence[int] = (),
     labels: bool | Sequence[dict[str, Any]] = False,
     gelsight_topic: str = "/gelsight/image/compressed",
     extra_gelsights: Sequence[str] = (),
@@ -91,7 +92,8 @@ def write_lab_bag(
     opening in metres), "panda" (an arm's 7 moving joints, then panda_finger_joint1 and 2, each
     half the opening), "robotiq" (one finger_joint, an angle that rises as it closes) or "arm"
     (7 joints, none a gripper's). `gelsight_clock_ns`: the GelSight stamps its frames by
-    another clock starting there (a device's boot clock); `zero_stamps`: every header stamp 0."""
+    another clock starting there (a device's boot clock); `zero_stamps`: every header stamp 0; `early_stamped_frames`:
+    GelSight frames stamped 2 frames early (before the one before, as a driver's threads do)."""
     from rosbags.typesys import Stores, get_typestore
 
     ros1 = storage == "ros1"
@@ -190,7 +192,8 @@ def write_lab_bag(
                     continue
                 message = types[compressed](
                     header=header(
-                        stamp if gelsight_clock_ns is None else gelsight_clock_ns + frame * FRAME_NS,
+                        (stamp if gelsight_clock_ns is None else gelsight_clock_ns + frame * FRAME_NS)
+                        - 2 * FRAME_NS * (frame in early_stamped_frames),
                         "gelsight_link",
                     ),
                     format=gelsight_format,

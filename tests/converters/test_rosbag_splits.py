@@ -264,3 +264,21 @@ def test_stamps_of_another_clock_or_none_give_way_to_bag_time(tmp_path: Path, cl
     assert gel_topic in from_bag_time
     assert ("all zero" if clock == "zero" else "another clock") in from_bag_time[gel_topic]
     assert validate_episode(episode.path).ok
+
+
+def test_frames_stamped_out_of_order_are_kept_as_recorded_and_validate(tmp_path: Path) -> None:
+    bag = write_lab_bag(tmp_path / "swap.bag", frames=90, contacts=[(20, 80)], early_stamped_frames=[30, 50])
+    mapping = tmp_path / "map.yaml"
+    mapping.write_text(KIWI_MAP)
+    summary = convert_sources([bag.path], tmp_path / "out", jobs=1, progress=False, topic_map=mapping)
+    assert summary.ok, summary.failed
+    assert "/gelsight/image/compressed: 2 frames stamped before the one before (kept as recorded)" in (
+        summary.describe()
+    )
+    [path] = sorted((tmp_path / "out").rglob("*.mcap"))
+    episode = Episode.open(path)
+    assert json.loads(episode.info["capture_out_of_order"]) == {"/gelsight/image": 2, "/gelsight/contact": 2}
+    assert validate_episode(path).ok
+    captures = [f.capture_ns for f in episode.frames("gelsight")]
+    assert captures == sorted(captures)  # read back in capture order
+    assert bag.frame_stamp(30) - 2 * (bag.frame_stamp(1) - bag.frame_stamp(0)) in captures

@@ -102,6 +102,9 @@ DEFAULT_THRESHOLDS: Final = "4:16:1"
 # MCAP metadata record names.
 EPISODE_METADATA: Final = "vtlog.episode"
 SOURCE_METADATA: Final = "vtlog.source"
+# An episode metadata key: JSON {topic: count} of frames whose capture stamps go backwards as
+# the recording stamped them (a driver's threads swapping frames); validate accepts those.
+CAPTURE_OUT_OF_ORDER: Final = "capture_out_of_order"
 
 # Datasets without capture timestamps: frame n is at BASE + n / 30 Hz, so conversions repeat exactly.
 DATASET_TIME_BASE_NS: Final = 1_600_000_000 * 1_000_000_000

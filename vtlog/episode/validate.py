@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import json
 from collections import defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -162,6 +163,7 @@ def validate_episode(path: str | Path, *, decode_images: bool = True) -> Validat
 
     last_log: dict[str, int] = {}
     last_stamp: dict[str, int] = {}
+    recorded_out_of_order = _recorded_out_of_order(episode.info or {})
     frame_ids: dict[str, str] = {}
     shapes: dict[str, tuple[int, int, int, str]] = {}
     try:
@@ -177,7 +179,10 @@ def validate_episode(path: str | Path, *, decode_images: bool = True) -> Validat
                 if stamp == 0:
                     report.add("time", f"{where}: timestamp is not set (Rerun would place it at 1970)")
                 elif topic in last_stamp and stamp < last_stamp[topic]:
-                    report.add("time", f"{where}: capture timestamp goes backwards")
+                    if recorded_out_of_order.get(topic, 0) > 0:
+                        recorded_out_of_order[topic] -= 1  # one the source stamped so
+                    else:
+                        report.add("time", f"{where}: capture timestamp goes backwards")
                 last_stamp[topic] = stamp
             if recorded.schema_name in (contract.COMPRESSED_IMAGE, contract.RAW_IMAGE):
                 frame_id = str(message.frame_id)
@@ -212,3 +217,15 @@ def validate_episode(path: str | Path, *, decode_images: bool = True) -> Validat
     except EpisodeFileError as err:
         report.problems.append(err.reason)
     return report
+
+
+def _recorded_out_of_order(info: dict[str, str]) -> dict[str, int]:
+    """Per topic, how many backward capture stamps the episode's metadata says the recording
+    itself has (contract.CAPTURE_OUT_OF_ORDER); {} where it says none or cannot be read."""
+    try:
+        declared = json.loads(info.get(contract.CAPTURE_OUT_OF_ORDER, "{}"))
+    except ValueError:
+        return {}
+    if not isinstance(declared, dict):
+        return {}
+    return {str(k): int(v) for k, v in declared.items() if isinstance(v, int)}
