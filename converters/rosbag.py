@@ -622,7 +622,7 @@ class RosbagConverter:
         gel = [c for c in reader.connections if c.topic == roles["gelsight"]]
         first: list[np.ndarray] = []
         for connection, log_ns, raw in reader.messages(connections=gel):
-            message = reader.deserialize(raw, connection.msgtype)
+            message = _decode(bag, reader, connection, log_ns, raw)
             where = f"{connection.topic} at log time {log_ns}"
             first.append(_rgb(pixels(stored_image(bag, where, connection.msgtype, message, depth=False))))
             if len(first) == REFERENCE_FRAMES:
@@ -671,7 +671,7 @@ class RosbagConverter:
                     grasp.add(
                         connection.topic,
                         log_ns,
-                        reader.deserialize(raw, connection.msgtype),
+                        _decode(bag, reader, connection, log_ns, raw),
                         connection.msgtype,
                     )
                 onset = int(episode.details["onset_ns"]) if inferred is not None else None
@@ -751,10 +751,10 @@ def _scan(
         if connection.msgtype in HEADER_TYPES:
             scan.stamps.setdefault(topic, []).append(_raw_stamp(raw, connection))
         if topic in kinds:
-            message: Any = reader.deserialize(raw, connection.msgtype)
+            message: Any = _decode(bag, reader, connection, log_ns, raw)
             scan.events.append((kinds[topic], log_ns, str(message.data)))
         elif topic == roles.get("gripper_state"):
-            message = reader.deserialize(raw, connection.msgtype)
+            message = _decode(bag, reader, connection, log_ns, raw)
             names = [str(n) for n in message.name]
             if not scan.gripper_joints:
                 try:
@@ -767,7 +767,7 @@ def _scan(
                 scan.joint_log.append(log_ns)
                 scan.joint_width.append(width)
         elif tactile and topic == roles["gelsight"]:
-            message = reader.deserialize(raw, connection.msgtype)
+            message = _decode(bag, reader, connection, log_ns, raw)
             where = f"{topic} at log time {log_ns}"
             image = stored_image(bag, where, connection.msgtype, message, depth=False)
             try:
@@ -784,6 +784,21 @@ def _scan(
     if roles["gelsight"] in scan.bag_time_topics:
         scan.gel_capture = list(scan.gel_log)
     return scan
+
+
+def _decode(bag: Path, reader: AnyReader | SalvagedBag, connection: Any, log_ns: int, raw: bytes) -> Any:
+    """One message decoded; a message that does not decode (cut in half, a wrong type) is a
+    SourceFormatError naming the bag, topic and time, so --keep-going can go on to the others."""
+    try:
+        return reader.deserialize(raw, connection.msgtype)
+    except SourceFormatError:
+        raise
+    except Exception as err:  # rosbags raises its own families per serialization
+        raise SourceFormatError(
+            f"{connection.topic} at log time {log_ns}: a {connection.msgtype} message that does not "
+            f"decode ({type(err).__name__}: {err})",
+            path=bag,
+        ) from err
 
 
 def _raw_stamp(raw: bytes, connection: Any) -> int:

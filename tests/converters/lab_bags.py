@@ -69,6 +69,7 @@ def write_lab_bag(
     gelsight_clock_ns: int | None = None,
     zero_stamps: bool = False,
     early_stamped_frames: Sequence[int] = (),
+    cut_gelsight_frame: int | None = None,
     labels: bool | Sequence[dict[str, Any]] = False,
     gelsight_topic: str = "/gelsight/image/compressed",
     extra_gelsights: Sequence[str] = (),
@@ -93,7 +94,8 @@ def write_lab_bag(
     half the opening), "robotiq" (one finger_joint, an angle that rises as it closes) or "arm"
     (7 joints, none a gripper's). `gelsight_clock_ns`: the GelSight stamps its frames by
     another clock starting there (a device's boot clock); `zero_stamps`: every header stamp 0; `early_stamped_frames`:
-    GelSight frames stamped 2 frames early (before the one before, as a driver's threads do)."""
+    GelSight frames stamped 2 frames early (before the one before, as a driver's threads do);
+    `cut_gelsight_frame`: that GelSight message's bytes cut in half (a corrupted record)."""
     from rosbags.typesys import Stores, get_typestore
 
     ros1 = storage == "ros1"
@@ -176,9 +178,10 @@ def write_lab_bag(
     with writer as w:
         conns = {t: w.add_connection(t, m, typestore=ts) for t, m in topics.items()}
 
-        def put(topic: str, message: Any, stamp: int) -> None:
+        def put(topic: str, message: Any, stamp: int, cut: bool = False) -> None:
             bag_ns = stamp + STAMP_LAG_NS
-            w.write(conns[topic], bag_ns, serialize(message, topics[topic]))
+            data = serialize(message, topics[topic])
+            w.write(conns[topic], bag_ns, data[: len(data) // 2] if cut else data)
             result.times.setdefault(topic, []).append((stamp, bag_ns))
             if topics[topic] in (image, compressed):
                 result.payloads.setdefault(topic, []).append(bytes(message.data))
@@ -199,7 +202,7 @@ def write_lab_bag(
                     format=gelsight_format,
                     data=np.frombuffer(data, np.uint8),
                 )
-                put(topic, message, stamp)
+                put(topic, message, stamp, cut=frame == cut_gelsight_frame and topic == gelsight_topic)
             put(
                 "/camera/color/image_raw",
                 raw(stamp, colour_encoding, _colour(rng, colour_encoding), frame_id),

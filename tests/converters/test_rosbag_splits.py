@@ -282,3 +282,23 @@ def test_frames_stamped_out_of_order_are_kept_as_recorded_and_validate(tmp_path:
     captures = [f.capture_ns for f in episode.frames("gelsight")]
     assert captures == sorted(captures)  # read back in capture order
     assert bag.frame_stamp(30) - 2 * (bag.frame_stamp(1) - bag.frame_stamp(0)) in captures
+
+
+def test_a_message_that_does_not_decode_fails_its_bag_by_name_and_keep_going_converts_the_rest(
+    tmp_path: Path,
+) -> None:
+    (tmp_path / "in").mkdir()
+    bad = write_lab_bag(tmp_path / "in" / "bad.bag", frames=60, contacts=[(10, 50)], cut_gelsight_frame=30)
+    write_lab_bag(tmp_path / "in" / "good.bag", frames=60, contacts=[(10, 50)])
+    mapping = tmp_path / "map.yaml"
+    mapping.write_text(KIWI_MAP)
+    summary = convert_sources(
+        [tmp_path / "in"], tmp_path / "out", jobs=1, progress=False, topic_map=mapping, keep_going=True
+    )
+    [failed] = summary.failed
+    log_ns = bad.times["/gelsight/image/compressed"][30][1]
+    assert f"/gelsight/image/compressed at log time {log_ns}: a sensor_msgs/msg/CompressedImage message" in (
+        failed.message
+    )
+    assert "does not decode" in failed.message and "bad.bag" in failed.message
+    assert [p.name for p in (tmp_path / "out").rglob("*.mcap")] == ["good_000.mcap"]
