@@ -386,6 +386,11 @@ class RosbagConverter:
     def _roles(self, bag: Path, reader: AnyReader | SalvagedBag) -> dict[str, str]:
         present = {c.topic: c.msgtype for c in reader.connections}
         roles = self.topic_map.resolve(set(present))
+        filled: dict[str, str] = {}
+        for role, topic in sorted(roles.items()):
+            if topic in filled:
+                raise SourceFormatError(f"topic {topic} fills both {filled[topic]} and {role}", path=bag)
+            filled[topic] = role
         for role, topic in roles.items():
             if present[topic] not in role_types(role):
                 raise SourceFormatError(
@@ -443,7 +448,12 @@ class RosbagConverter:
         salvaged = describe_salvage(reader)
         if salvaged:
             summary += f"; cut short: {salvaged}"
-        return BagPlan(roles, strategy, windows, summary, dropped, scan.gripper_joints, scan.bag_time_topics)
+        missing = self.topic_map.missing(set(present))
+        if missing:
+            summary += "; mapped but not in the bag: " + ", ".join(f"{r} ({t})" for r, t in missing.items())
+        return BagPlan(
+            roles, strategy, windows, summary, dropped, scan.gripper_joints, scan.bag_time_topics, missing
+        )
 
     def _split(
         self,
@@ -589,6 +599,8 @@ class RosbagConverter:
             report.streams.append(timing)
             report.problems.extend(_timing_problems(timing))
         report.roles = dict(roles)
+        for role, topic in (plan.missing if plan else {}).items():
+            report.problems.append(f"the topic map's {role} topic {topic} is not in the bag")
         for topic, why in sorted(plan.bag_time_topics.items() if plan else ()):
             report.problems.append(f"{topic}: {why}; its capture times will be its bag times")
             stamps[topic] = log_times.get(topic, [])  # as the conversion will pair them
@@ -724,6 +736,7 @@ class BagPlan:
     dropped: dict[str, tuple[str, int]]  # topic -> (type, message count) of topics with no role
     gripper_joints: tuple[str, ...] = ()  # the JointState joints summed into the gripper's width
     bag_time_topics: dict[str, str] = field(default_factory=dict)  # capture time = bag time: why
+    missing: dict[str, str] = field(default_factory=dict)  # role -> topics the map names, not here
 
 
 def _scan(

@@ -90,6 +90,17 @@ class TopicMap:
     sensor_names: dict[str, str] = field(default_factory=dict)  # role -> the map's sensor name
     # The JointState joints whose summed position is the gripper's width (none: found by name).
     gripper_joints: tuple[str, ...] = ()
+    named: frozenset[str] = frozenset()  # roles the map names itself (not defaults): must be there
+
+    def missing(self, present: set[str]) -> dict[str, str]:
+        """Role -> its topics, of the roles the map names whose topics none is in a bag."""
+        wanted = {role: self.topics[role] for role in self.named if role in self.topics}
+        wanted.update({role: (topic,) for role, topic in self.extra_sensors.items()})
+        return {
+            role: " or ".join(topics)
+            for role, topics in sorted(wanted.items())
+            if topics and not any(t in present for t in topics)
+        }
 
     def resolve(self, present: set[str]) -> dict[str, str]:
         """Role -> the first of its candidate topics present in a bag."""
@@ -136,6 +147,8 @@ def load_topic_map(path: Path) -> TopicMap:
     extra: dict[str, str] = {}
     names: dict[str, str] = {}
     joints: tuple[str, ...] = ()
+    named: set[str] = set()
+    cameras: list[tuple[str, str]] = []
     for role, value in document.items():
         if role == "gripper_joint":
             if isinstance(value, str):
@@ -145,23 +158,20 @@ def load_topic_map(path: Path) -> TopicMap:
             else:
                 raise SourceFormatError("gripper_joint needs a joint name or a list of them", path=path)
             continue
-        if role in ("gelsight", "cameras") and isinstance(value, dict):
+        if role == "cameras":
+            cameras = _sensor_names(path, role, value)
+            continue
+        if role == "gelsight" and isinstance(value, dict):
             pairs = _sensor_names(path, role, value)
-            main_role = "gelsight" if role == "gelsight" else "camera_color"
-            main = 0
-            if role == "cameras":
-                main = next((i for i, (n, _) in enumerate(pairs) if n == MAIN_CAMERA_NAME), 0)
-            topics[main_role] = (pairs[main][1],)
-            names[main_role] = pairs[main][0]
-            for index, (name, topic) in enumerate(pairs):
-                if index != main:
-                    extra_role = f"{'gelsight' if role == 'gelsight' else 'camera'}/{name}"
-                    extra[extra_role] = topic
-                    names[extra_role] = name
+            topics["gelsight"], names["gelsight"] = (pairs[0][1],), pairs[0][0]
+            named.add("gelsight")
+            for name, topic in pairs[1:]:
+                extra[f"gelsight/{name}"], names[f"gelsight/{name}"] = topic, name
             continue
         if role not in DEFAULT_TOPICS:
             known = ", ".join((*DEFAULT_TOPICS, "cameras", "gripper_joint"))
             raise SourceFormatError(f"unknown role {role!r}; roles: {known}", path=path)
+        named.add(role)
         if value is None:
             topics[role] = ()
         elif isinstance(value, str):
@@ -170,4 +180,25 @@ def load_topic_map(path: Path) -> TopicMap:
             topics[role] = tuple(value)
         else:
             raise SourceFormatError(f"role {role!r} needs a topic name or a list of them", path=path)
-    return TopicMap(topics, extra, names, joints)
+    if cameras:
+        # The main camera: `realsense`, else the first; or, where camera_color names it, none
+        # of these (each is a further camera), and naming it twice is refused.
+        main = next((i for i, (n, _) in enumerate(cameras) if n == MAIN_CAMERA_NAME), None)
+        if "camera_color" in named and main is not None:
+            raise SourceFormatError(
+                f"camera_color and cameras.{MAIN_CAMERA_NAME} both name the main camera; keep one", path=path
+            )
+        if "camera_color" not in named:
+            main = main or 0
+            topics["camera_color"], names["camera_color"] = (cameras[main][1],), cameras[main][0]
+            named.add("camera_color")
+        for index, (name, topic) in enumerate(cameras):
+            if index != main:
+                extra[f"camera/{name}"], names[f"camera/{name}"] = topic, name
+    explicit = [(role, t) for role in named for t in topics[role]] + list(extra.items())
+    seen: dict[str, str] = {}
+    for role, topic in sorted(explicit):
+        if topic in seen and seen[topic] != role:
+            raise SourceFormatError(f"topic {topic} is mapped to both {seen[topic]} and {role}", path=path)
+        seen[topic] = role
+    return TopicMap(topics, extra, names, joints, frozenset(named))

@@ -6,7 +6,12 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import pytest
+
+from converters.errors import SourceFormatError
 from converters.pipeline import convert_sources
+from converters.rosbag import RosbagConverter
+from converters.topic_map import load_topic_map
 from tests.converters.lab_bags import write_lab_bag
 from vtlog.episode import Episode, contract
 
@@ -77,3 +82,38 @@ def test_a_slower_camera_is_paired_with_the_gelsight_by_capture_time(tmp_path: P
     assert all(abs(v - t) <= 33_333_334 for v, t in zip(visual, tactile, strict=True))
     assert inputs.pairing_error_ns is not None and 33_000_000 <= inputs.pairing_error_ns <= 33_333_334
     assert list(inputs.sequences) == ["pinch_visual", "pinch_tactile", "slide_visual", "slide_tactile"]
+
+
+def test_camera_color_beside_cameras_keeps_it_the_main_camera(tmp_path: Path) -> None:
+    mapping = tmp_path / "map.yaml"
+    mapping.write_text("camera_color: /camera/color/image_raw\ncameras: {wrist: /wrist/image_raw}\n")
+    topic_map = load_topic_map(mapping)
+    assert topic_map.topics["camera_color"] == ("/camera/color/image_raw",)
+    assert topic_map.extra_sensors == {"camera/wrist": "/wrist/image_raw"}
+    mapping.write_text("camera_color: /a\ncameras: {realsense: /b, wrist: /c}\n")
+    with pytest.raises(SourceFormatError, match="both name the main camera"):
+        load_topic_map(mapping)
+
+
+def test_one_topic_mapped_to_two_roles_is_refused(tmp_path: Path) -> None:
+    mapping = tmp_path / "map.yaml"
+    mapping.write_text("gelsight: {left: /gelsight/image_raw, right: /gelsight/image_raw}\n")
+    with pytest.raises(SourceFormatError, match="mapped to both gelsight and gelsight/right"):
+        load_topic_map(mapping)
+
+
+def test_topics_the_map_names_but_the_bag_lacks_are_reported(tmp_path: Path) -> None:
+    bag = write_lab_bag(tmp_path / "lab.bag", frames=60, contacts=[(10, 50)])
+    mapping = tmp_path / "map.yaml"
+    mapping.write_text(
+        "gelsight: {left: /gelsight/image/compressed, right: /gelsight_right/image}\n"
+        "gripper_state: /franka_gripper/joint_states\n"
+    )
+    summary = convert_sources([bag.path], tmp_path / "out", jobs=1, progress=False, topic_map=mapping)
+    assert summary.ok, summary.failed
+    assert (
+        "mapped but not in the bag: gelsight/right (/gelsight_right/image), "
+        "gripper_state (/franka_gripper/joint_states)"
+    ) in summary.describe()
+    report = RosbagConverter().with_topic_map(mapping).inspect_bag(bag.path)
+    assert "the topic map's gelsight/right topic /gelsight_right/image is not in the bag" in report.problems
