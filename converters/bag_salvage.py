@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import bz2
 import io
+import re
 import struct
 from collections.abc import Collection, Generator
 from dataclasses import dataclass, field
@@ -71,7 +72,7 @@ class SalvagedBag:
             self._ros1 = True
             counts = self._read_ros1(self.path.read_bytes())
         else:
-            files = sorted(self.path.glob("*.mcap"))
+            files = sorted(self.path.glob("*.mcap"), key=_natural)
             if not files:
                 raise SourceFormatError(
                     "--salvage reads ROS 1 bags and ROS 2 MCAP bags; this bag has no .mcap file "
@@ -79,9 +80,13 @@ class SalvagedBag:
                     path=self.path,
                 )
             self._ros1 = False
+            # rosbag2 registers every topic again in each split file, under that file's own channel
+            # and schema ids: one connection per (topic, type) across the files
+            connections: dict[tuple[str, str], Connection] = {}
             counts = {}
             for file in files:
-                counts.update(self._read_mcap(file))
+                self._read_mcap(file, connections, counts)
+            self.connections = list(connections.values())
         self.connections = [
             Connection(c.id, c.topic, c.msgtype, c.msgdef, c.digest, counts.get(c.id, 0), c.ext, self)
             for c in self.connections
@@ -173,14 +178,17 @@ class SalvagedBag:
                 counts[cid] = counts.get(cid, 0) + 1
 
     # -- MCAP -----------------------------------------------------------------------------------
-    def _read_mcap(self, file: Path) -> dict[int, int]:
+    def _read_mcap(
+        self, file: Path, connections: dict[tuple[str, str], Connection], counts: dict[int, int]
+    ) -> None:
+        """Append the complete messages of one MCAP file; `connections` (by topic and type) and
+        `counts` (by connection id) gather the files of a split bag."""
         from mcap.exceptions import McapError
         from mcap.records import Channel, Message, Schema
         from mcap.stream_reader import StreamReader
 
         schemas: dict[int, Schema] = {}
-        known = {c.id: c for c in self.connections}
-        counts: dict[int, int] = {}
+        channels: dict[int, Connection] = {}  # this file's channel ids
         data = file.read_bytes()
         stream = io.BytesIO(data)
         reader = StreamReader(stream, skip_magic=False, emit_chunks=False)
@@ -193,22 +201,30 @@ class SalvagedBag:
                 elif isinstance(record, Channel):
                     schema = schemas.get(record.schema_id)
                     msgtype = schema.name if schema else ""
-                    msgdef = MessageDefinition(
-                        MessageDefinitionFormat.MSG, schema.data.decode() if schema else ""
-                    )
-                    ext = ConnectionExtRosbag2(record.message_encoding, [])
-                    known[record.id] = Connection(record.id, record.topic, msgtype, msgdef, "", 0, ext, self)
+                    key = (record.topic, msgtype)
+                    if key not in connections:
+                        msgdef = MessageDefinition(
+                            MessageDefinitionFormat.MSG, schema.data.decode() if schema else ""
+                        )
+                        ext = ConnectionExtRosbag2(record.message_encoding, [])
+                        cid = len(connections) + 1
+                        connections[key] = Connection(cid, record.topic, msgtype, msgdef, "", 0, ext, self)
+                    channels[record.id] = connections[key]
                 elif isinstance(record, Message):
-                    if record.channel_id not in known:
+                    connection = channels.get(record.channel_id)
+                    if connection is None:
                         self.report.lost_messages += 1
                         continue
-                    self._messages.append((record.channel_id, record.log_time, bytes(record.data)))
-                    counts[record.channel_id] = counts.get(record.channel_id, 0) + 1
+                    self._messages.append((connection.id, record.log_time, bytes(record.data)))
+                    counts[connection.id] = counts.get(connection.id, 0) + 1
         except (McapError, struct.error, EOFError, ValueError):
             self.report.lost_bytes += len(data) - consumed
         self.report.chunks += _complete_mcap_chunks(data, consumed)
-        self.connections = list(known.values())
-        return counts
+
+
+def _natural(path: Path) -> list[str | int]:
+    """A sort key putting bag_2.mcap before bag_10.mcap (the order rosbag2 splits in)."""
+    return [int(part) if part.isdigit() else part for part in re.split(r"(\d+)", path.name)]
 
 
 def _complete_mcap_chunks(data: bytes, consumed: int) -> int:

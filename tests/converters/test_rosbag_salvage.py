@@ -3,15 +3,74 @@ what was lost; without --salvage the error says how to reindex or salvage."""
 
 from __future__ import annotations
 
+import io
 from pathlib import Path
 
 import pytest
+import yaml
 
+from converters.bag_salvage import SalvagedBag
 from converters.pipeline import convert_sources
-from tests.converters.lab_bags import cut_like_a_killed_recorder, write_lab_bag
+from tests.converters.lab_bags import LabBag, cut_like_a_killed_recorder, write_lab_bag
 from vtlog.episode import Episode
 
 TOPIC_MAP = "gelsight: /gelsight/image/compressed\n"
+GELSIGHT = "/gelsight/image/compressed"
+
+
+def record_like_rosbag2(bag: Path, *, keep: float, parts: int = 1) -> list[Path]:
+    """Rewrite a rosbags-written MCAP bag the way rosbag2's recorder lays it out while it runs:
+    16 KiB zstd chunks in `parts` files (run_0.mcap, run_1.mcap, ... as --max-bag-size splits),
+    each registering its channels anew, the later ones in reverse order (so there a channel id
+    means another topic). Message data is kept as written. The last file is then cut after `keep`
+    of its bytes."""
+    from mcap.reader import make_reader
+    from mcap.writer import CompressionType, Writer
+
+    [source] = [p for p in bag.iterdir() if p.name != "metadata.yaml"]
+    reader = make_reader(io.BytesIO(source.read_bytes()))
+    summary = reader.get_summary()
+    assert summary is not None
+    messages = [(m.channel_id, m.log_time, m.data) for _, _, m in reader.iter_messages()]
+    source.unlink()
+    per_part = -(-len(messages) // parts)
+    files = [bag / f"{bag.name}_{part}.mcap" for part in range(parts)]
+    for part, file in enumerate(files):
+        with file.open("wb") as stream:
+            writer = Writer(stream, chunk_size=16 * 1024, compression=CompressionType.ZSTD)
+            writer.start(profile="ros2", library="rosbag2 (test)")
+            ids = {}
+            for cid in sorted(summary.channels, reverse=part > 0):
+                channel = summary.channels[cid]
+                schema = summary.schemas[channel.schema_id]
+                schema_id = writer.register_schema(schema.name, schema.encoding, schema.data)
+                ids[cid] = writer.register_channel(channel.topic, channel.message_encoding, schema_id)
+            for cid, log_ns, raw in messages[part * per_part : (part + 1) * per_part]:
+                writer.add_message(ids[cid], log_ns, raw, log_ns)
+            writer.finish()
+    metadata = yaml.safe_load((bag / "metadata.yaml").read_text())
+    metadata["rosbag2_bagfile_information"]["relative_file_paths"] = [f.name for f in files]
+    (bag / "metadata.yaml").write_text(yaml.safe_dump(metadata))
+    files[-1].write_bytes(files[-1].read_bytes()[: int(files[-1].stat().st_size * keep)])
+    return files
+
+
+def assert_salvaged_as_written(bag: LabBag) -> SalvagedBag:
+    """Salvage `bag`: one connection per topic, whose messages are the first ones written to it,
+    intact, the counts adding up."""
+    salvaged = SalvagedBag(bag.path)
+    salvaged.open()
+    assert salvaged.report.lost_bytes, salvaged.report.describe()
+    assert sorted(c.topic for c in salvaged.connections) == sorted(bag.times)
+    assert sum(c.msgcount for c in salvaged.connections) == salvaged.report.messages
+    for connection in salvaged.connections:
+        got = list(salvaged.messages([connection]))
+        assert len(got) == connection.msgcount > 0, connection.topic
+        log_times = [log_ns for _, log_ns, _ in got]
+        assert log_times == [log_ns for _, log_ns in bag.times[connection.topic]][: len(got)]
+        for (_, _, raw), payload in zip(got, bag.payloads.get(connection.topic, []), strict=False):
+            assert bytes(salvaged.deserialize(raw, connection.msgtype).data) == payload  # type: ignore[attr-defined]
+    return salvaged
 
 
 @pytest.mark.parametrize(("storage", "hint"), [("ros1", "rosbag reindex"), ("mcap", "mcap recover")])
@@ -57,3 +116,24 @@ def test_salvage_refuses_a_sqlite3_bag_saying_what_to_run(tmp_path: Path) -> Non
         [bag.path], tmp_path / "out", jobs=1, progress=False, topic_map=mapping, salvage=True
     )
     assert not summary.ok and "sqlite3" in summary.failed[0].message
+
+
+def test_salvage_of_a_split_bag_puts_each_file_s_messages_on_their_own_topics(tmp_path: Path) -> None:
+    # MCAP channel (and schema) ids belong to one file: in run_1.mcap id 1 is another topic than
+    # in run_0.mcap, and of another type
+    bag = write_lab_bag(tmp_path / "run", storage="mcap", frames=90, contacts=[(10, 80)], joints=True)
+    record_like_rosbag2(bag.path, keep=0.7, parts=2)
+    salvaged = assert_salvaged_as_written(bag)
+    assert len(salvaged.connections) == len(bag.times) == 4
+    assert salvaged.report.messages > 4 * 45  # all of run_0.mcap, part of run_1.mcap
+
+    mapping = tmp_path / "map.yaml"
+    mapping.write_text(TOPIC_MAP)
+    summary = convert_sources(
+        [bag.path], tmp_path / "out", jobs=1, progress=False, topic_map=mapping, salvage=True
+    )
+    assert summary.ok, summary.failed
+    [path] = sorted((tmp_path / "out").rglob("*.mcap"))
+    written = dict(zip(bag.times[GELSIGHT], bag.payloads[GELSIGHT], strict=True))
+    frames = Episode.open(path).frames("gelsight")
+    assert len(frames) > 45 and all(written[(f.capture_ns, f.log_time_ns)] == f.data for f in frames)
