@@ -29,6 +29,7 @@ from rosbags.interfaces import (
     MessageDefinition,
     MessageDefinitionFormat,
 )
+from rosbags.serde import SerdeError
 from rosbags.typesys import Stores, get_typestore
 
 from converters.errors import SourceFormatError
@@ -122,8 +123,27 @@ class SalvagedBag:
     def deserialize(self, rawdata: bytes, typ: str) -> object:
         store = get_typestore(Stores.ROS1_NOETIC if self._ros1 else Stores.ROS2_HUMBLE)
         if typ not in store.types:
-            raise SourceFormatError(f"salvage cannot decode messages of type {typ}", path=self.path)
-        return store.deserialize_ros1(rawdata, typ) if self._ros1 else store.deserialize_cdr(rawdata, typ)
+            raise SourceFormatError(
+                f"{self._where(rawdata)}: salvage cannot decode messages of type {typ}", path=self.path
+            )
+        try:
+            if self._ros1:
+                return store.deserialize_ros1(rawdata, typ)
+            return store.deserialize_cdr(rawdata, typ)
+        except (SerdeError, ValueError, IndexError, struct.error) as err:  # bytes that are not a typ
+            raise SourceFormatError(
+                f"{self._where(rawdata)}: cannot decode the {typ} message ({str(err).rstrip('.')})",
+                path=self.path,
+            ) from err
+
+    def _where(self, rawdata: bytes) -> str:
+        """The topic and log time of a message that `messages` gave (for an error only: a scan)."""
+        found = next((m for m in self._messages if m[2] is rawdata), None)
+        found = found or next((m for m in self._messages if m[2] == rawdata), None)
+        if found is None:
+            return "a message"
+        topic = next((c.topic for c in self.connections if c.id == found[0]), "?")
+        return f"{topic} at log time {found[1]}"
 
     # -- ROS 1 ----------------------------------------------------------------------------------
     def _read_ros1(self, data: bytes) -> dict[int, int]:

@@ -5,11 +5,13 @@ from __future__ import annotations
 
 import io
 from pathlib import Path
+from typing import Any
 
 import pytest
 import yaml
 
 from converters.bag_salvage import SalvagedBag
+from converters.errors import SourceFormatError
 from converters.pipeline import convert_sources
 from tests.converters.lab_bags import LabBag, cut_like_a_killed_recorder, write_lab_bag
 from vtlog.episode import Episode
@@ -137,3 +139,37 @@ def test_salvage_of_a_split_bag_puts_each_file_s_messages_on_their_own_topics(tm
     written = dict(zip(bag.times[GELSIGHT], bag.payloads[GELSIGHT], strict=True))
     frames = Episode.open(path).frames("gelsight")
     assert len(frames) > 45 and all(written[(f.capture_ns, f.log_time_ns)] == f.data for f in frames)
+
+
+@pytest.mark.parametrize("storage", ["ros1", "mcap"])
+def test_salvage_names_the_topic_and_log_time_of_a_message_it_cannot_decode(
+    tmp_path: Path, storage: str
+) -> None:
+    from rosbags.typesys import Stores, get_typestore
+
+    ros1 = storage == "ros1"
+    store = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
+    path = tmp_path / ("run.bag" if ros1 else "run")
+    string = "std_msgs/msg/String"
+    broken = (b"" if ros1 else b"\0\1\0\0") + (1000).to_bytes(4, "little") + b"tf"  # 1000 chars said
+    if ros1:
+        from rosbags.rosbag1 import Writer as Writer1
+
+        writer: Any = Writer1(path)
+    else:
+        from rosbags.rosbag2 import StoragePlugin
+        from rosbags.rosbag2 import Writer as Writer2
+
+        writer = Writer2(path, version=9, storage_plugin=StoragePlugin.MCAP)
+    with writer as w:
+        connection = w.add_connection("/notes", string, typestore=store)
+        for index in range(100):
+            text = store.types[string](data=f"note {index} " * 20)
+            serialize = store.serialize_ros1 if ros1 else store.serialize_cdr
+            w.write(connection, 1000 + index, broken if index == 10 else bytes(serialize(text, string)))
+    cut_like_a_killed_recorder(path, keep=0.7, chunk_bytes=1024)
+    salvaged = SalvagedBag(path)
+    salvaged.open()
+    with pytest.raises(SourceFormatError, match=f"{path}: /notes at log time 1010: cannot decode"):
+        for connection, _, raw in salvaged.messages():
+            salvaged.deserialize(raw, connection.msgtype)
