@@ -5,7 +5,9 @@ ROS 1: the records are read in file order from the start; `rosbag record` writes
 connection record into the chunk that first uses it, so every complete chunk (none, bz2 or lz4)
 decodes on its own. A chunk cut short, and any record after it, is lost.
 ROS 2 MCAP: the records are streamed from the start (the summary at the end is missing); every
-complete chunk is kept. sqlite3 bags are not salvaged here (see the converter's hint).
+complete chunk is kept, over every file of a split bag. Messages compressed one by one (rosbag2's
+compression_mode message, zstd) are decompressed. sqlite3 bags are not salvaged here (see the
+converter's hint).
 
 `SalvagedBag` offers what the rosbag converter uses of `rosbags.highlevel.AnyReader`.
 """
@@ -22,6 +24,8 @@ from pathlib import Path
 from typing import Any
 
 import lz4.frame  # type: ignore[import-untyped]
+import yaml
+import zstandard
 from rosbags.interfaces import (
     Connection,
     ConnectionExtRosbag1,
@@ -37,6 +41,8 @@ from converters.errors import SourceFormatError
 ROS1_MAGIC = b"#ROSBAG V2.0\n"
 _OP_MESSAGE, _OP_CHUNK, _OP_CONNECTION = 0x02, 0x05, 0x07
 _DECOMPRESS = {"none": lambda data: data, "bz2": bz2.decompress, "lz4": lz4.frame.decompress}
+# A zstd frame's first bytes; CDR data starts with its encapsulation header (00 0x 00 00) instead
+ZSTD_MAGIC = b"\x28\xb5\x2f\xfd"
 
 
 @dataclass
@@ -81,6 +87,13 @@ class SalvagedBag:
                     path=self.path,
                 )
             self._ros1 = False
+            mode, compression = _rosbag2_compression(self.path)
+            if mode == "message" and compression not in ("", "zstd"):
+                raise SourceFormatError(
+                    f"metadata.yaml says each message is compressed with {compression!r}; salvage "
+                    "decompresses zstd only",
+                    path=self.path,
+                )
             # rosbag2 registers every topic again in each split file, under that file's own channel
             # and schema ids: one connection per (topic, type) across the files
             connections: dict[tuple[str, str], Connection] = {}
@@ -235,11 +248,40 @@ class SalvagedBag:
                     if connection is None:
                         self.report.lost_messages += 1
                         continue
-                    self._messages.append((connection.id, record.log_time, bytes(record.data)))
+                    payload = bytes(record.data)
+                    if payload.startswith(ZSTD_MAGIC):  # compression_mode message (or metadata.yaml lost)
+                        payload = self._unzstd(payload, connection.topic, record.log_time)
+                    self._messages.append((connection.id, record.log_time, payload))
                     counts[connection.id] = counts.get(connection.id, 0) + 1
         except (McapError, struct.error, EOFError, ValueError):
             self.report.lost_bytes += len(data) - consumed
         self.report.chunks += _complete_mcap_chunks(data, consumed)
+
+    def _unzstd(self, data: bytes, topic: str, log_ns: int) -> bytes:
+        """The message compressed as one zstd frame (its header need not hold the size)."""
+        decompressor = zstandard.ZstdDecompressor().decompressobj()
+        try:
+            plain = decompressor.decompress(data)
+            reason = "" if decompressor.eof else "the frame is cut short"
+        except zstandard.ZstdError as err:
+            plain, reason = b"", str(err)
+        if reason:
+            raise SourceFormatError(
+                f"{topic} at log time {log_ns}: the message's zstd frame does not decompress ({reason})",
+                path=self.path,
+            )
+        return plain
+
+
+def _rosbag2_compression(bag: Path) -> tuple[str, str]:
+    """(compression_mode, compression_format) of a rosbag2 bag's metadata.yaml, lower case;
+    empty when it is absent or unreadable (rosbag2 writes it last, so a killed recorder may not)."""
+    try:
+        info = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+        mode, compression = info.get("compression_mode"), info.get("compression_format")
+    except (OSError, yaml.YAMLError, KeyError, TypeError, AttributeError):
+        return "", ""
+    return str(mode or "").lower(), str(compression or "").lower()
 
 
 def _natural(path: Path) -> list[str | int]:

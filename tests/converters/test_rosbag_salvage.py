@@ -62,7 +62,9 @@ def assert_salvaged_as_written(bag: LabBag) -> SalvagedBag:
     intact, the counts adding up."""
     salvaged = SalvagedBag(bag.path)
     salvaged.open()
-    assert salvaged.report.lost_bytes, salvaged.report.describe()
+    stored = sum(p.stat().st_size for p in bag.path.iterdir() if p.name != "metadata.yaml")
+    report = salvaged.report
+    assert report.chunks > 0 and 0 < report.lost_bytes < stored, report.describe()
     assert sorted(c.topic for c in salvaged.connections) == sorted(bag.times)
     assert sum(c.msgcount for c in salvaged.connections) == salvaged.report.messages
     for connection in salvaged.connections:
@@ -173,3 +175,32 @@ def test_salvage_names_the_topic_and_log_time_of_a_message_it_cannot_decode(
     with pytest.raises(SourceFormatError, match=f"{path}: /notes at log time 1010: cannot decode"):
         for connection, _, raw in salvaged.messages():
             salvaged.deserialize(raw, connection.msgtype)
+
+
+@pytest.mark.parametrize("metadata", [True, False], ids=["metadata.yaml", "no metadata.yaml"])
+def test_salvage_decompresses_messages_compressed_one_by_one(tmp_path: Path, metadata: bool) -> None:
+    from mcap.records import Message
+    from mcap.stream_reader import StreamReader
+
+    # rosbag2's compression_mode message: each message's data is a zstd frame; a recorder killed
+    # may not have written metadata.yaml, then the frame's magic says so
+    bag = write_lab_bag(
+        tmp_path / "run", storage="mcap", frames=90, contacts=[(10, 80)], compression="message"
+    )
+    [file] = record_like_rosbag2(bag.path, keep=0.7)
+    first = next(r for r in StreamReader(io.BytesIO(file.read_bytes())).records if isinstance(r, Message))
+    assert first.data.startswith(b"\x28\xb5\x2f\xfd")  # a zstd frame, as rosbag2 writes it
+    if not metadata:
+        (bag.path / "metadata.yaml").unlink()
+    assert_salvaged_as_written(bag)
+
+
+def test_salvage_refuses_messages_compressed_otherwise_than_zstd(tmp_path: Path) -> None:
+    bag = write_lab_bag(
+        tmp_path / "run", storage="mcap", frames=30, contacts=[(5, 25)], compression="message"
+    )
+    record_like_rosbag2(bag.path, keep=0.7)
+    metadata = bag.path / "metadata.yaml"
+    metadata.write_text(metadata.read_text().replace("compression_format: zstd", "compression_format: lz4"))
+    with pytest.raises(SourceFormatError, match="compressed with 'lz4'; salvage decompresses zstd only"):
+        SalvagedBag(bag.path).open()
