@@ -6,8 +6,9 @@ connection record into the chunk that first uses it, so every complete chunk (no
 decodes on its own. A chunk cut short, and any record after it, is lost.
 ROS 2 MCAP: the records are streamed from the start (the summary at the end is missing); every
 complete chunk is kept, over every file of a split bag. Messages compressed one by one (rosbag2's
-compression_mode message, zstd) are decompressed. sqlite3 bags are not salvaged here (see the
-converter's hint).
+compression_mode message, zstd) are decompressed; a file compressed whole (compression_mode file,
+bag_0.mcap.zstd) is decompressed as far as it goes, up to the cut, and its records salvaged.
+sqlite3 bags are not salvaged here (see the converter's hint).
 
 `SalvagedBag` offers what the rosbag converter uses of `rosbags.highlevel.AnyReader`.
 """
@@ -79,11 +80,13 @@ class SalvagedBag:
             self._ros1 = True
             counts = self._read_ros1(self.path.read_bytes())
         else:
-            files = sorted(self.path.glob("*.mcap"), key=_natural)
+            files = sorted(
+                (p for p in self.path.iterdir() if p.name.endswith((".mcap", ".mcap.zstd"))), key=_natural
+            )
             if not files:
                 raise SourceFormatError(
                     "--salvage reads ROS 1 bags and ROS 2 MCAP bags; this bag has no .mcap file "
-                    "(sqlite3 bags: see the hint without --salvage)",
+                    "(nor .mcap.zstd, compressed whole; sqlite3 bags: see the hint without --salvage)",
                     path=self.path,
                 )
             self._ros1 = False
@@ -223,6 +226,8 @@ class SalvagedBag:
         schemas: dict[int, Schema] = {}
         channels: dict[int, Connection] = {}  # this file's channel ids
         data = file.read_bytes()
+        if data.startswith(ZSTD_MAGIC):  # compression_mode file: bag_0.mcap.zstd
+            data = _unzstd_stream(data)
         stream = io.BytesIO(data)
         reader = StreamReader(stream, skip_magic=False, emit_chunks=False)
         consumed = 0
@@ -271,6 +276,19 @@ class SalvagedBag:
                 path=self.path,
             )
         return plain
+
+
+def _unzstd_stream(data: bytes) -> bytes:
+    """A file compressed whole with zstd, decompressed as far as it goes: every byte up to where a
+    file cut short ends (or where its data turns corrupt)."""
+    reader = zstandard.ZstdDecompressor().stream_reader(io.BytesIO(data), read_across_frames=True)
+    plain = bytearray()
+    try:
+        while block := reader.read(1 << 20):
+            plain += block
+    except zstandard.ZstdError:
+        pass  # what came before stands
+    return bytes(plain)
 
 
 def _rosbag2_compression(bag: Path) -> tuple[str, str]:

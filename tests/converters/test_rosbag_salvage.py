@@ -20,25 +20,30 @@ TOPIC_MAP = "gelsight: /gelsight/image/compressed\n"
 GELSIGHT = "/gelsight/image/compressed"
 
 
-def record_like_rosbag2(bag: Path, *, keep: float, parts: int = 1) -> list[Path]:
+def record_like_rosbag2(bag: Path, *, keep: float, parts: int = 1, compress_file: bool = False) -> list[Path]:
     """Rewrite a rosbags-written MCAP bag the way rosbag2's recorder lays it out while it runs:
     16 KiB zstd chunks in `parts` files (run_0.mcap, run_1.mcap, ... as --max-bag-size splits),
     each registering its channels anew, the later ones in reverse order (so there a channel id
-    means another topic). Message data is kept as written. The last file is then cut after `keep`
-    of its bytes."""
+    means another topic); with `compress_file`, each file one zstd stream (run_0.mcap.zstd, as
+    compression_mode file). Message data is kept as written. The last file is then cut after
+    `keep` of its bytes."""
+    import zstandard
     from mcap.reader import make_reader
     from mcap.writer import CompressionType, Writer
 
     [source] = [p for p in bag.iterdir() if p.name != "metadata.yaml"]
-    reader = make_reader(io.BytesIO(source.read_bytes()))
+    data = source.read_bytes()
+    if source.suffix == ".zstd":
+        data = zstandard.ZstdDecompressor().stream_reader(io.BytesIO(data)).read()
+    reader = make_reader(io.BytesIO(data))
     summary = reader.get_summary()
     assert summary is not None
     messages = [(m.channel_id, m.log_time, m.data) for _, _, m in reader.iter_messages()]
     source.unlink()
     per_part = -(-len(messages) // parts)
-    files = [bag / f"{bag.name}_{part}.mcap" for part in range(parts)]
+    files = [bag / f"{bag.name}_{part}.mcap{'.zstd' if compress_file else ''}" for part in range(parts)]
     for part, file in enumerate(files):
-        with file.open("wb") as stream:
+        with io.BytesIO() as stream:
             writer = Writer(stream, chunk_size=16 * 1024, compression=CompressionType.ZSTD)
             writer.start(profile="ros2", library="rosbag2 (test)")
             ids = {}
@@ -50,6 +55,11 @@ def record_like_rosbag2(bag: Path, *, keep: float, parts: int = 1) -> list[Path]
             for cid, log_ns, raw in messages[part * per_part : (part + 1) * per_part]:
                 writer.add_message(ids[cid], log_ns, raw, log_ns)
             writer.finish()
+            written = stream.getvalue()
+        if compress_file:  # streamed, as rosbag2 does: the frame header holds no size
+            compressor = zstandard.ZstdCompressor().compressobj()
+            written = compressor.compress(written) + compressor.flush()
+        file.write_bytes(written)
     metadata = yaml.safe_load((bag / "metadata.yaml").read_text())
     metadata["rosbag2_bagfile_information"]["relative_file_paths"] = [f.name for f in files]
     (bag / "metadata.yaml").write_text(yaml.safe_dump(metadata))
@@ -204,3 +214,19 @@ def test_salvage_refuses_messages_compressed_otherwise_than_zstd(tmp_path: Path)
     metadata.write_text(metadata.read_text().replace("compression_format: zstd", "compression_format: lz4"))
     with pytest.raises(SourceFormatError, match="compressed with 'lz4'; salvage decompresses zstd only"):
         SalvagedBag(bag.path).open()
+
+
+def test_salvage_decompresses_a_file_compressed_whole_up_to_the_cut(tmp_path: Path) -> None:
+    # rosbag2's compression_mode file: run_0.mcap.zstd, one zstd stream cut where the recorder died
+    bag = write_lab_bag(tmp_path / "run", storage="mcap", frames=90, contacts=[(10, 80)], compression="file")
+    [file] = record_like_rosbag2(bag.path, keep=0.7, compress_file=True)
+    assert file.name == "run_0.mcap.zstd"
+    assert_salvaged_as_written(bag)
+
+    mapping = tmp_path / "map.yaml"
+    mapping.write_text(TOPIC_MAP)
+    summary = convert_sources(
+        [bag.path], tmp_path / "out", jobs=1, progress=False, topic_map=mapping, salvage=True
+    )
+    assert summary.ok, summary.failed
+    assert "cut short: salvaged" in summary.describe()
