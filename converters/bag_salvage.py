@@ -80,8 +80,16 @@ class SalvagedBag:
             self._ros1 = True
             counts = self._read_ros1(self.path.read_bytes())
         else:
+            names = {p.name for p in self.path.iterdir()}
+            # rosbag2 compresses each split file once it is closed, then deletes it; a recorder
+            # killed meanwhile leaves both, the .mcap complete
             files = sorted(
-                (p for p in self.path.iterdir() if p.name.endswith((".mcap", ".mcap.zstd"))), key=_natural
+                (
+                    self.path / name
+                    for name in names
+                    if name.endswith(".mcap") or (name.endswith(".mcap.zstd") and name[:-5] not in names)
+                ),
+                key=_natural,
             )
             if not files:
                 raise SourceFormatError(

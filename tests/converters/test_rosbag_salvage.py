@@ -217,11 +217,14 @@ def test_salvage_refuses_messages_compressed_otherwise_than_zstd(tmp_path: Path)
 
 
 def test_salvage_decompresses_a_file_compressed_whole_up_to_the_cut(tmp_path: Path) -> None:
+    import zstandard
+
     # rosbag2's compression_mode file: run_0.mcap.zstd, one zstd stream cut where the recorder died
     bag = write_lab_bag(tmp_path / "run", storage="mcap", frames=90, contacts=[(10, 80)], compression="file")
     [file] = record_like_rosbag2(bag.path, keep=0.7, compress_file=True)
     assert file.name == "run_0.mcap.zstd"
-    assert_salvaged_as_written(bag)
+    salvaged = assert_salvaged_as_written(bag)
+    assert salvaged.report.messages > 3 * 60  # 70 % of 3 topics' 90 frames, less a chunk
 
     mapping = tmp_path / "map.yaml"
     mapping.write_text(TOPIC_MAP)
@@ -230,3 +233,8 @@ def test_salvage_decompresses_a_file_compressed_whole_up_to_the_cut(tmp_path: Pa
     )
     assert summary.ok, summary.failed
     assert "cut short: salvaged" in summary.describe()
+
+    # killed while compressing it: the .mcap is still there, and its messages are read once
+    plain = zstandard.ZstdDecompressor().decompressobj().decompress(file.read_bytes())
+    (bag.path / "run_0.mcap").write_bytes(plain)
+    assert assert_salvaged_as_written(bag).report.messages == salvaged.report.messages
