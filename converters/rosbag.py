@@ -386,17 +386,17 @@ class RosbagConverter:
     def _roles(self, bag: Path, reader: AnyReader | SalvagedBag) -> dict[str, str]:
         present = {c.topic: c.msgtype for c in reader.connections}
         roles = self.topic_map.resolve(set(present))
-        filled: dict[str, str] = {}
-        for role, topic in sorted(roles.items()):
-            if topic in filled:
-                raise SourceFormatError(f"topic {topic} fills both {filled[topic]} and {role}", path=bag)
-            filled[topic] = role
         for role, topic in roles.items():
             if present[topic] not in role_types(role):
                 raise SourceFormatError(
                     f"topic {topic} ({role}) has type {present[topic]}; expected {' or '.join(sorted(role_types(role)))}",
                     path=bag,
                 )
+        filled: dict[str, str] = {}
+        for role, topic in sorted(roles.items()):
+            if topic in filled:
+                raise SourceFormatError(f"topic {topic} fills both {filled[topic]} and {role}", path=bag)
+            filled[topic] = role
         for role in ("gelsight", "camera_color"):
             if role not in roles:
                 raise SourceFormatError(
@@ -567,6 +567,7 @@ class RosbagConverter:
             plan = self.bag_plan(bag, shown_as)
         except SourceFormatError as err:
             report.problems.append(str(err))
+            report.failing = 1
         try:
             reader = _open(bag, self.salvage)
         except SourceFormatError:
@@ -624,6 +625,7 @@ class RosbagConverter:
                 )
                 if window.problem:
                     report.problems.append(window.problem)
+                    report.failing += 1
         return report
 
     def _depth_estimator(
@@ -884,7 +886,7 @@ def _with_protocol_phases(
     if phases is None:
         return replace(
             window,
-            problem=f"grasp at bag time {window.start_ns / 1e9:.3f} s .. {window.end_ns / 1e9:.3f} s has "
+            problem=f"grasp at {_span(window.start_ns, window.end_ns)} has "
             f"{inside[-1] + 1 - first} GelSight frames from its pinch's start: a pinch and a slide need 2",
         )
     pinch_from = "tactile contact onset" if onset is not None else "first GelSight frame (no contact seen)"
@@ -907,6 +909,11 @@ def _with_protocol_phases(
     if found_by == "gripper":
         inferred["grasp_start"] = closing
     return replace(window, onset_ns=scan.gel_capture[first], inferred=inferred)
+
+
+def _span(start_ns: int, end_ns: int) -> str:
+    """A grasp's bag-time span in seconds, as people read it (not 19-digit nanoseconds)."""
+    return f"bag time {start_ns / 1e9:.3f} s .. {end_ns / 1e9:.3f} s"
 
 
 def _count(number: int, noun: str) -> str:
@@ -1100,12 +1107,12 @@ class _GraspWriter:
         by the paper's protocol when `onset_ns` is given)."""
         if self.label is None and "grasp_start" in self.phases:
             raise SourceFormatError(
-                f"grasp {start_ns}..{end_ns} has no label on {self.roles.get('label')}", path=self.bag
+                f"grasp at {_span(start_ns, end_ns)} has no label on {self.roles.get('label')}", path=self.bag
             )
         for missing in ("gelsight", "camera_color"):
             if not self.counts.get(missing):
                 raise SourceFormatError(
-                    f"grasp {start_ns}..{end_ns} has no {self.roles[missing]} frames", path=self.bag
+                    f"grasp at {_span(start_ns, end_ns)} has no {self.roles[missing]} frames", path=self.bag
                 )
         segments = (
             _segments(self.phases, self.gelsight_stamps, self.image_stamps)

@@ -92,6 +92,7 @@ class SourceReport:
     summary: str | None = None
     pairing_error_ms: float | None = None
     problems: list[str] = field(default_factory=list)
+    failing: int = 0  # grasps (or the whole source) the conversion would refuse, by the problems
 
     def as_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -122,9 +123,17 @@ class SourceReport:
         if self.summary:
             out.append(f"  conversion would say: {self.summary}")
         out.extend(f"  problem: {p}" for p in self.problems)
-        if not self.problems:
+        if self.failing and not self.grasps:
+            out.append("  conversion would fail (see the problems)")
+        elif self.failing:
+            out.append(f"  conversion would refuse {_count(self.failing, 'grasp')} (see the problems)")
+        elif not self.problems:
             out.append("  no problems found")
         return out
+
+
+def _count(number: int, noun: str) -> str:
+    return f"{number} {noun}{'s' * (number != 1)}"
 
 
 def _num(value: float | None, width: int, digits: int, unit: str = "") -> str:
@@ -159,6 +168,7 @@ def inspect_sources(
     for source in planned:
         if source.problem:
             report.problems.append(f"{source.output_name}: {source.problem}")
+            report.failing += 1
         else:
             report.grasps.append(
                 {"name": source.output_name.removesuffix(".mcap"), "span": source.source, "why": source.kind}

@@ -27,12 +27,17 @@ def inspect(
 ) -> None:
     """Show, for datasets or bags (SOURCES), the format, the topics with their types, rates, jitter,
     gaps and header-stamp to bag-time offsets, which topic fills which role, the grasps a conversion
-    would make and why, and every problem found. Nothing is written."""
+    would make and why, and every problem found. Nothing is written. Exits 1 when a source, or a
+    grasp of it, would not convert."""
     from converters.source_report import inspect_sources
 
+    failing = 0
     for source in sources:
         for report in inspect_sources(source, topic_map=topic_map, split=split, salvage=salvage):
+            failing += bool(report.failing)
             if as_json:
                 click.echo(json.dumps(report.as_dict(), sort_keys=True))
             else:
                 click.echo("\n".join(report.lines()))
+    if failing:  # a script can stop before converting what would not convert
+        raise click.ClickException(f"{failing} source(s) would not convert as they are (see their problems)")

@@ -63,8 +63,10 @@ def test_inspect_a_bag_reports_before_anything_is_written(tmp_path: Path) -> Non
 def test_inspect_a_bag_without_grasps_lists_the_problem(tmp_path: Path) -> None:
     bag = write_lab_bag(tmp_path / "idle.bag", frames=30, contacts=[])
     result = CliRunner().invoke(cli, ["inspect", str(bag.path)])
-    assert result.exit_code == 0, result.output
+    assert result.exit_code == 1, result.output  # a script can stop before converting it
     assert "problem:" in result.output and "no gelsight topic" in result.output
+    assert "conversion would fail (see the problems)" in result.output
+    assert "1 source(s) would not convert as they are" in result.output
 
 
 def test_inspect_a_dataset_folder(tmp_path: Path) -> None:
@@ -76,3 +78,4 @@ def test_inspect_a_dataset_folder(tmp_path: Path) -> None:
     short = make_fruit_dataset(tmp_path / "short", frames=3)  # too few frames for the model window
     result = CliRunner().invoke(cli, ["inspect", str(short)])
     assert "grasps: 0" in result.output and "problem:" in result.output and "needs 30" in result.output
+    assert result.exit_code == 1, result.output
