@@ -117,6 +117,8 @@ def choose_gripper_joints(
                 f"has no joint {', '.join(missing)} (gripper_joint); its joints: {listed or 'none'}"
             )
         return tuple(configured)
+    if not names and not positions:
+        raise ValueError("carries no joint positions (its name and position lists are empty)")
     if len(names) == 1 or (not names and positions == 1):
         return tuple(names) or ("",)
     like = [n for n in names if any(word in n.lower() for word in GRIPPER_JOINT_WORDS)]

@@ -448,11 +448,22 @@ class RosbagConverter:
         salvaged = describe_salvage(reader)
         if salvaged:
             summary += f"; cut short: {salvaged}"
+        gripper_unused = scan.gripper_problem if not scan.joint_width else None
+        if gripper_unused:
+            summary += f"; gripper not used to split: {gripper_unused}"
         missing = self.topic_map.missing(set(present))
         if missing:
             summary += "; mapped but not in the bag: " + ", ".join(f"{r} ({t})" for r, t in missing.items())
         return BagPlan(
-            roles, strategy, windows, summary, dropped, scan.gripper_joints, scan.bag_time_topics, missing
+            roles,
+            strategy,
+            windows,
+            summary,
+            dropped,
+            scan.gripper_joints,
+            scan.bag_time_topics,
+            missing,
+            gripper_unused,
         )
 
     def _split(
@@ -467,7 +478,7 @@ class RosbagConverter:
         """The strategy used and its windows (SourceFormatError when it finds no grasp)."""
         strategy = self.split
         contact = scan.contact.signal() if infer_phases else None
-        if scan.gripper_problem and not scan.joint_width:
+        if scan.gripper_problem and not scan.joint_width and strategy == "gripper":
             raise SourceFormatError(scan.gripper_problem, path=bag)
         gripper, closing_rises = _gripper_grasps(scan, contact)
         if strategy == "auto":
@@ -600,6 +611,8 @@ class RosbagConverter:
             report.streams.append(timing)
             report.problems.extend(_timing_problems(timing))
         report.roles = dict(roles)
+        if plan and plan.gripper_unused:
+            report.problems.append(f"gripper not used to split: {plan.gripper_unused}")
         for role, topic in (plan.missing if plan else {}).items():
             report.problems.append(f"the topic map's {role} topic {topic} is not in the bag")
         for topic, why in sorted(plan.bag_time_topics.items() if plan else ()):
@@ -739,6 +752,7 @@ class BagPlan:
     gripper_joints: tuple[str, ...] = ()  # the JointState joints summed into the gripper's width
     bag_time_topics: dict[str, str] = field(default_factory=dict)  # capture time = bag time: why
     missing: dict[str, str] = field(default_factory=dict)  # role -> topics the map names, not here
+    gripper_unused: str | None = None  # why the gripper's JointState gives no width
 
 
 def _scan(
@@ -1036,9 +1050,11 @@ class _GraspWriter:
         elif role == "gripper_state":
             names = [str(n) for n in message.name]
             width = gripper_width(names, message.position, self.gripper_joints or ("",))
-            if math.isnan(width):  # a message of other joints (an arm's) on a shared /joint_states
+            if math.isnan(width) and self.gripper_joints:  # an arm's joints on a shared topic
                 return
-            first = names.index(self.gripper_joints[0]) if names and self.gripper_joints[0] else 0
+            first = (
+                names.index(self.gripper_joints[0]) if self.gripper_joints and self.gripper_joints[0] else 0
+            )
             effort = float(message.effort[first]) if first < len(message.effort) else 0.0
             writer.write(
                 topic,

@@ -116,12 +116,20 @@ def test_a_joint_state_with_no_gripper_joint_says_to_name_it(tmp_path: Path) -> 
     bag = write_lab_bag(tmp_path / "arm.bag", frames=80, contacts=[(20, 60)], joints=True, joint_layout="arm")
     mapping = tmp_path / "map.yaml"
     mapping.write_text(KIWI_MAP + "gripper_state: /joint_states\n")
-    summary = convert_sources([bag.path], tmp_path / "out", jobs=1, progress=False, topic_map=mapping)
+    summary = convert_sources(
+        [bag.path], tmp_path / "out", jobs=1, progress=False, topic_map=mapping, split="gripper"
+    )
     assert not summary.ok and not (tmp_path / "out").exists()
     message = summary.failed[0].message
     assert "7 joints (panda_joint1" in message and "gripper_joint: NAME" in message, message
-    mapping.write_text(KIWI_MAP + "gripper_state: /joint_states\ngripper_joint: wrist\n")
+    # auto goes on to the tactile contact, and says why the gripper was not used
     summary = convert_sources([bag.path], tmp_path / "out", jobs=1, progress=False, topic_map=mapping)
+    assert summary.ok and "1 grasp split by contact (auto)" in summary.describe()
+    assert "gripper not used to split: the JointState on /joint_states has 7 joints" in summary.describe()
+    mapping.write_text(KIWI_MAP + "gripper_state: /joint_states\ngripper_joint: wrist\n")
+    summary = convert_sources(
+        [bag.path], tmp_path / "out2", jobs=1, progress=False, topic_map=mapping, split="gripper"
+    )
     assert not summary.ok and "has no joint wrist (gripper_joint)" in summary.failed[0].message
 
 
