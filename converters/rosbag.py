@@ -45,6 +45,7 @@ from rosbags.interfaces import ConnectionExtRosbag1
 from rosbags.typesys import Stores, get_typestore
 from tqdm import tqdm
 
+from converters.bag_files import not_a_bag, storage_of
 from converters.bag_salvage import SalvagedBag, describe_salvage, ros1_chunk_compression
 from converters.base import (
     IGNORED_ROOT_NAMES,
@@ -158,6 +159,9 @@ def episode_stems(bags: list[Path], root: Path) -> dict[Path, str]:
 
 def _bag_format(bag: Path) -> str:
     """'ROS 1 bag, lz4 chunks' or 'ROS 2 bag, mcap storage, zstd file compression'."""
+    other = storage_of(bag)  # not a bag at all
+    if other:
+        return other
     if bag.is_file():
         compression = ros1_chunk_compression(bag)
         return "ROS 1 bag" + (f", {compression} chunks" if compression else "")
@@ -216,6 +220,9 @@ def _stamp(message: Any, fallback: int) -> int:
 def _open(bag: Path, salvage: bool = False) -> AnyReader | SalvagedBag:
     """The bag opened for reading; with `salvage`, a bag that does not open (cut short) is read
     for its complete messages instead. SourceFormatError says what to run otherwise."""
+    refused = not_a_bag(bag)  # an empty or foreign file: no reindex or salvage can help
+    if refused:
+        raise SourceFormatError(refused, path=bag)
     reader = AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
     try:
         reader.open()
