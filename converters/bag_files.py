@@ -44,6 +44,11 @@ def _format_of(head: bytes) -> str | None:
     return None
 
 
+def salvage_reads(bag: Path) -> bool:
+    """Whether --salvage can read `bag` should it not open (`bag_salvage`: ROS 1 and MCAP)."""
+    return bag.is_file() or any(bag.glob("*.mcap"))
+
+
 def storage_of(bag: Path) -> str | None:
     """What a `.bag` file that is no bag is ('empty file, not a bag'); None for any other bag
     (`_bag_format` says it)."""

@@ -45,7 +45,7 @@ from rosbags.interfaces import ConnectionExtRosbag1
 from rosbags.typesys import Stores, get_typestore
 from tqdm import tqdm
 
-from converters.bag_files import not_a_bag, storage_of
+from converters.bag_files import not_a_bag, salvage_reads, storage_of
 from converters.bag_salvage import SalvagedBag, describe_salvage, ros1_chunk_compression
 from converters.base import (
     IGNORED_ROOT_NAMES,
@@ -228,11 +228,12 @@ def _open(bag: Path, salvage: bool = False) -> AnyReader | SalvagedBag:
         reader.open()
     except Exception as err:  # rosbags raises its own families per storage
         reason = str(err).rstrip(".")
-        if not salvage:
+        if not salvage or not salvage_reads(bag):
+            # Offer --salvage only where it reads something (ROS 1, MCAP; not a damaged sqlite3).
+            offer = "; or pass --salvage to convert its complete messages" if salvage_reads(bag) else ""
+            cannot = "; --salvage cannot read a sqlite3 database that does not open" if salvage else ""
             raise SourceFormatError(
-                f"cannot open bag: {reason}{_damaged_bag_hint(bag)}; or pass --salvage to convert "
-                "its complete messages",
-                path=bag,
+                f"cannot open bag: {reason}{_damaged_bag_hint(bag)}{offer}{cannot}", path=bag
             ) from err
         salvaged = SalvagedBag(bag)
         salvaged.open()
