@@ -1,17 +1,189 @@
-"""The files of a ROS bag, checked before it is read.
+"""The files of a ROS bag, checked before it is read, so that a recording its recorder did not
+finish either converts in full or fails saying what is wrong and what to run, never short in
+silence.
 
 * A ROS 1 `.bag` starts with its magic: an empty or foreign file is said to be one at once
   (reindexing or salvaging it cannot help).
+* A ROS 2 bag folder's storage is compared with its metadata.yaml. rosbags opens a `.db3`
+  immutable, so a non-empty `-wal` beside it (the recorder never closed the database) is not
+  read; a storage holding fewer messages than metadata.yaml lists (overall or per topic) and a
+  storage file that its `relative_file_paths` does not list are lost data too. Each is a
+  SourceFormatError unless `salvage`, which reads what it can (every storage file of the folder)
+  and says what it did not in the reader's `notes`.
+
+The user's files are only ever read: SQLite databases are opened immutable, by rosbags.
 """
 
 from __future__ import annotations
 
-from pathlib import Path
+from collections import Counter
+from collections.abc import Sequence
+from pathlib import Path, PurePath
+from typing import Any, cast
+
+import yaml
+from rosbags.highlevel import AnyReader
+from rosbags.rosbag2 import Reader as Reader2
+from rosbags.rosbag2.reader import DirectoryReader
+from rosbags.typesys.store import Typestore
 
 from converters.bag_salvage import ROS1_MAGIC
+from converters.errors import SourceFormatError
 
+METADATA = "metadata.yaml"
+STORAGE_SUFFIXES = (".mcap", ".db3")  # what rosbags reads without metadata.yaml
+COMPRESSED_SUFFIXES = (".mcap.zstd", ".db3.zstd")  # rosbag2 file compression
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 SQLITE_MAGIC = b"SQLite format 3\x00"
+TOPICS_SHOWN = 4  # topics named in a message about lost messages
+
+
+class CheckedReader(AnyReader):
+    """AnyReader of a ROS 2 bag whose storage `check` compares with its metadata.yaml; `notes`
+    say what a salvage or a bag without metadata.yaml read, and what it could not."""
+
+    def __init__(
+        self,
+        bag: Path,
+        paths: Sequence[Path],
+        typestore: Typestore,
+        *,
+        salvage: bool,
+        notes: Sequence[str] = (),
+        unlisted: Sequence[str] = (),
+        unread: Sequence[str] = (),
+    ) -> None:
+        super().__init__(list(paths), default_typestore=typestore)
+        self.bag, self.salvage = bag, salvage
+        self.notes = list(notes)
+        self.unlisted = list(unlisted)  # storage files metadata.yaml does not list
+        self.unread = list(unread)  # of those, the ones not read (file-compressed bags)
+
+    def check(self) -> None:
+        """Raise SourceFormatError (closing the reader) where the storage lost messages that
+        metadata.yaml lists, unless salvaging: then add to `notes` what was not read."""
+        problems, fixes = self._problems()
+        if not problems or self.salvage:
+            return
+        held = sum(self._stored_counts().values())
+        self.close()
+        what = f"the {held} messages it holds" if not self.unlisted else "every storage file in the folder"
+        raise SourceFormatError(
+            f"{'; '.join(problems)}. {' '.join(dict.fromkeys(fixes))} Or pass --salvage to convert "
+            f"{what} and say what was not read",
+            path=self.bag,
+        )
+
+    def _problems(self) -> tuple[list[str], list[str]]:
+        """What was lost and what to run for each; salvage notes added on the way."""
+        problems: list[str] = []
+        fixes: list[str] = []
+        for db in self._databases():
+            wal = _unmerged_log(db)
+            if wal is None:
+                continue
+            size = _size(wal.stat().st_size)
+            problems.append(
+                f"{db.name} has a {size} write-ahead log {wal.name} that was never merged into it "
+                "(the recorder did not close the database), and the log is not read"
+            )
+            fixes.append(merge_log_fix(self.bag, db) + ".")
+            self.notes.append(f"{wal.name} ({size}, the recorder's last writes) not read")
+        if self.unlisted:
+            names = ", ".join(self.unlisted)
+            verb = "is" if len(self.unlisted) == 1 else "are"
+            problems.append(
+                f"{names} {verb} in the folder but not in metadata.yaml's relative_file_paths (metadata.yaml "
+                "was written before the recording ended)"
+            )
+            fixes.append(
+                f"`ros2 bag reindex {self.bag}` (on a copy) rewrites metadata.yaml to list every file."
+            )
+            read = [name for name in self.unlisted if name not in self.unread]
+            if read:
+                self.notes.append(f"read {', '.join(read)} too, which metadata.yaml does not list")
+            if self.unread:
+                them = "it" if len(self.unread) == 1 else "them"
+                self.notes.append(f"{', '.join(self.unread)} not read (metadata.yaml does not list {them})")
+        short = self._short_of_metadata()
+        if short:
+            problems.append(short)
+            if not fixes:
+                fixes.append(
+                    "Find the missing part of the recording (a write-ahead log deleted, a file cut or "
+                    f"replaced); else `ros2 bag reindex {self.bag}` (on a copy) rewrites metadata.yaml "
+                    "to what the storage holds."
+                )
+            self.notes.append(short.replace("its storage holds", "read"))
+        return problems, fixes
+
+    def _short_of_metadata(self) -> str | None:
+        """What the storage lacks of the counts metadata.yaml lists, or None."""
+        info = _metadata(self.bag)
+        if info is None:
+            return None
+        stored = self._stored_counts()
+        listed: dict[str, int] = {}
+        for topic in info.get("topics_with_message_count") or []:
+            name = str(topic["topic_metadata"]["name"])
+            listed[name] = listed.get(name, 0) + int(topic.get("message_count") or 0)
+        total = int(info.get("message_count") or 0)
+        short = {t: (stored.get(t, 0), n) for t, n in sorted(listed.items()) if stored.get(t, 0) < n}
+        held = sum(stored.values())
+        if not short and held >= total:
+            return None
+        topics = ", ".join(f"{t} {have} of {n}" for t, (have, n) in list(short.items())[:TOPICS_SHOWN])
+        if len(short) > TOPICS_SHOWN:
+            topics += f" and {len(short) - TOPICS_SHOWN} more topics"
+        return f"its storage holds {held} of the {total} messages metadata.yaml lists" + (
+            f" ({topics})" if topics else ""
+        )
+
+    def _stored_counts(self) -> Counter[str]:
+        """Messages per topic that the storage files hold (as rosbags will read them)."""
+        counts: Counter[str] = Counter()
+        for reader in cast(Sequence[Reader2], self.readers):
+            storage: Any = reader.storage
+            parts = storage.storages if isinstance(storage, DirectoryReader) else [storage]
+            for part in parts:
+                for connection in part.connections:
+                    counts[connection.topic] += connection.msgcount
+        return counts
+
+    def _databases(self) -> list[Path]:
+        """The sqlite3 files this reader reads, as they lie in the bag folder."""
+        files = [p for p in self.paths if isinstance(p, Path) and p.is_file()]
+        if any(p.is_dir() for p in self.paths):
+            info = _metadata(self.bag) or {}
+            files = [self.bag / PurePath(str(x)).name for x in info.get("relative_file_paths") or []]
+        return [p for p in files if p.suffix == ".db3"]
+
+
+def _unmerged_log(db: Path) -> Path | None:
+    """The non-empty write-ahead log beside a database, which an immutable open does not read."""
+    wal = db.with_name(db.name + "-wal")
+    return wal if wal.is_file() and wal.stat().st_size else None
+
+
+def merge_log_fix(bag: Path, db: Path) -> str:
+    """How to merge a database's write-ahead log, on a copy (never on the recording)."""
+    return (
+        f"Merge the log on a copy, never on the recording: `cp -r {bag} COPY && sqlite3 COPY/{db.name} "
+        "'PRAGMA wal_checkpoint(TRUNCATE)'`, then convert COPY"
+    )
+
+
+def unmerged_log_hint(bag: Path) -> str | None:
+    """What to run on a bag folder that does not open where a database's write-ahead log was
+    never merged (its tables may be in the log alone), or None."""
+    for db in sorted(bag.glob("*.db3")) if bag.is_dir() else []:
+        wal = _unmerged_log(db)
+        if wal is not None:
+            return (
+                f". {db.name} has a {_size(wal.stat().st_size)} write-ahead log {wal.name} never merged "
+                f"into it (the recorder did not close the database). {merge_log_fix(bag, db)}"
+            )
+    return None
 
 
 def not_a_bag(path: Path) -> str | None:
@@ -44,6 +216,34 @@ def _format_of(head: bytes) -> str | None:
     return None
 
 
+def storage_files(folder: Path) -> list[Path]:
+    """The storage files of a ROS 2 bag folder (plain or zstd file-compressed), by name."""
+    suffixes = STORAGE_SUFFIXES + COMPRESSED_SUFFIXES
+    return sorted(p for p in folder.iterdir() if p.name.endswith(suffixes) and p.is_file())
+
+
+def bag_reader(bag: Path, salvage: bool, typestore: Typestore) -> AnyReader:
+    """The reader of `bag` (unopened): SourceFormatError for a `.bag` that is no bag. A ROS 2
+    reader's `check` compares what it read with metadata.yaml once it is open."""
+    refused = not_a_bag(bag)
+    if refused:
+        raise SourceFormatError(refused, path=bag)
+    if bag.is_file():
+        return AnyReader([bag], default_typestore=typestore)
+    info = _metadata(bag)
+    if info is None:  # rosbags says what is wrong with it
+        return CheckedReader(bag, [bag], typestore, salvage=salvage)
+    listed = [PurePath(str(x)).name for x in info.get("relative_file_paths") or []]
+    unlisted = [p.name for p in storage_files(bag) if p.name not in listed]
+    if not (salvage and unlisted):
+        return CheckedReader(bag, [bag], typestore, salvage=salvage, unlisted=unlisted)
+    if str(info.get("compression_mode") or "none").lower() != "none":
+        # rosbags decompresses a compressed bag's files by metadata.yaml only.
+        return CheckedReader(bag, [bag], typestore, salvage=True, unlisted=unlisted, unread=unlisted)
+    files = [bag / name for name in listed if (bag / name).is_file()] + [bag / n for n in unlisted]
+    return CheckedReader(bag, files, typestore, salvage=True, unlisted=unlisted)
+
+
 def salvage_reads(bag: Path) -> bool:
     """Whether --salvage can read `bag` should it not open (`bag_salvage`: ROS 1 and MCAP)."""
     return bag.is_file() or any(bag.glob("*.mcap"))
@@ -63,3 +263,17 @@ def storage_of(bag: Path) -> str | None:
     if size < len(ROS1_MAGIC) and refused.startswith("holds only"):
         return f"the first {size} bytes of a ROS 1 bag's magic, no bag"
     return "not a ROS 1 bag (no #ROSBAG V2.0 magic)"
+
+
+def _metadata(bag: Path) -> dict[str, Any] | None:
+    """The `rosbag2_bagfile_information` of a bag folder's metadata.yaml, None if unreadable."""
+    try:
+        document = yaml.safe_load((bag / METADATA).read_text(encoding="utf-8"))
+        info = document["rosbag2_bagfile_information"]
+    except (OSError, yaml.YAMLError, KeyError, TypeError):
+        return None
+    return info if isinstance(info, dict) else None
+
+
+def _size(size: int) -> str:
+    return f"{size / 1e6:.1f} MB" if size >= 100_000 else f"{size} bytes"

@@ -370,8 +370,12 @@ def _ros1_connection(fields: dict[str, bytes], payload: bytes, known: dict[int, 
 
 
 def describe_salvage(reader: Any) -> str | None:
-    """The salvage report of a reader, or None for a bag that opened normally."""
-    return reader.report.describe() if isinstance(reader, SalvagedBag) else None
+    """The salvage report of a reader, or what a checked reader read past (`bag_files`: a
+    write-ahead log, no metadata.yaml), or None for a bag that opened normally."""
+    if isinstance(reader, SalvagedBag):
+        return reader.report.describe()
+    notes = getattr(reader, "notes", None)
+    return "; ".join(notes) if notes else None
 
 
 def ros1_chunk_compression(path: Path) -> str | None:

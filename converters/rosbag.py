@@ -45,7 +45,7 @@ from rosbags.interfaces import ConnectionExtRosbag1
 from rosbags.typesys import Stores, get_typestore
 from tqdm import tqdm
 
-from converters.bag_files import not_a_bag, salvage_reads, storage_of
+from converters.bag_files import CheckedReader, bag_reader, salvage_reads, storage_of, unmerged_log_hint
 from converters.bag_salvage import SalvagedBag, describe_salvage, ros1_chunk_compression
 from converters.base import (
     IGNORED_ROOT_NAMES,
@@ -218,12 +218,11 @@ def _stamp(message: Any, fallback: int) -> int:
 
 
 def _open(bag: Path, salvage: bool = False) -> AnyReader | SalvagedBag:
-    """The bag opened for reading; with `salvage`, a bag that does not open (cut short) is read
-    for its complete messages instead. SourceFormatError says what to run otherwise."""
-    refused = not_a_bag(bag)  # an empty or foreign file: no reindex or salvage can help
-    if refused:
-        raise SourceFormatError(refused, path=bag)
-    reader = AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
+    """The bag opened for reading, a ROS 2 bag's storage checked against its metadata.yaml
+    (`bag_files`); with `salvage`, a bag that does not open (cut short) is read for its complete
+    messages instead, and one whose storage lost messages for what it holds. SourceFormatError
+    says what to run otherwise."""
+    reader = bag_reader(bag, salvage, get_typestore(Stores.ROS2_HUMBLE))
     try:
         reader.open()
     except Exception as err:  # rosbags raises its own families per storage
@@ -238,6 +237,8 @@ def _open(bag: Path, salvage: bool = False) -> AnyReader | SalvagedBag:
         salvaged = SalvagedBag(bag)
         salvaged.open()
         return salvaged
+    if isinstance(reader, CheckedReader):
+        reader.check()  # a ROS 2 bag: what its storage lost of what metadata.yaml lists
     return reader
 
 
@@ -249,6 +250,9 @@ def _damaged_bag_hint(bag: Path) -> str:
             ". A ROS 1 bag cut short has no index: `rosbag reindex` rebuilds it (ROS 1 tools), "
             "then convert the reindexed bag"
         )
+    unmerged = unmerged_log_hint(bag)  # the database's tables may be in its log alone
+    if unmerged:
+        return unmerged
     storages = {p.suffix for p in bag.iterdir() if p.is_file()}
     if ".mcap" in storages:
         return (

@@ -1,17 +1,24 @@
-"""A bag's files checked before converting (`converters.bag_files`): files named .bag that are
-no bag, and a damaged sqlite3 bag (where --salvage cannot help)."""
+"""A bag's files checked before converting (`converters.bag_files`): a sqlite3 bag whose
+write-ahead log was never merged, a storage short of what metadata.yaml lists or holding a file
+it does not list, files named .bag that are no bag, and a damaged sqlite3 bag (where --salvage
+cannot help)."""
 
 from __future__ import annotations
 
+import shutil
+import sqlite3
 from pathlib import Path
 
 import pytest
+import yaml
 
 from converters.pipeline import ConversionSummary, convert_sources
 from converters.source_report import inspect_sources
 from tests.converters.lab_bags import write_lab_bag
+from vtlog.episode import Episode
 
 TOPIC_MAP = "gelsight: /gelsight/image/compressed\n"
+GELSIGHT = "/gelsight/image/compressed"
 FRAMES = 60
 
 
@@ -21,9 +28,170 @@ def _convert(source: Path, out: Path, *, salvage: bool = False) -> ConversionSum
     return convert_sources([source], out, jobs=1, progress=False, topic_map=mapping, salvage=salvage)
 
 
+def _gelsight_frames(out: Path) -> int:
+    return sum(len(Episode.open(path).frames("gelsight")) for path in sorted(out.rglob("*.mcap")))
+
+
+def _snapshot(folder: Path) -> dict[str, tuple[bytes, int]]:
+    return {p.name: (p.read_bytes(), p.stat().st_mtime_ns) for p in sorted(folder.iterdir())}
+
+
 def _sqlite_bag(path: Path) -> tuple[Path, Path]:
     bag = write_lab_bag(path, storage="sqlite3", frames=FRAMES, contacts=[(5, 50)])
     return bag.path, next(bag.path.glob("*.db3"))
+
+
+def _last_rows_in_a_wal(db: Path, keep: float) -> None:
+    """Leave the last rows of `db` in a -wal file the way a recorder that never closed the
+    database does (closing a connection would merge the log, so the files are kept from before)."""
+    connection = sqlite3.connect(db)
+    count = connection.execute("SELECT count(*) FROM messages").fetchone()[0]
+    (cut,) = connection.execute(
+        "SELECT timestamp FROM messages ORDER BY timestamp LIMIT 1 OFFSET ?", (int(count * keep),)
+    ).fetchone()
+    rows = connection.execute("SELECT * FROM messages WHERE timestamp >= ?", (cut,)).fetchall()
+    connection.execute("DELETE FROM messages WHERE timestamp >= ?", (cut,))
+    connection.commit()
+    connection.execute("VACUUM")
+    connection.execute("PRAGMA journal_mode=WAL")
+    connection.execute("PRAGMA wal_autocheckpoint=0")
+    connection.executemany(f"INSERT INTO messages VALUES ({','.join('?' * len(rows[0]))})", rows)
+    connection.commit()
+    _keep_unmerged(connection, db)
+
+
+def _keep_unmerged(connection: sqlite3.Connection, db: Path) -> None:
+    """Close `connection` leaving its log unmerged (closing merges it: the files are kept from
+    before), as a recorder killed with the database open does."""
+    wal = db.with_name(db.name + "-wal")
+    kept = db.read_bytes(), wal.read_bytes()
+    connection.close()
+    db.write_bytes(kept[0])
+    wal.write_bytes(kept[1])
+    for leftover in db.parent.glob("*-shm"):
+        leftover.unlink()
+
+
+def test_a_write_ahead_log_never_merged_is_refused_saying_how_to_merge_it(tmp_path: Path) -> None:
+    bag, db = _sqlite_bag(tmp_path / "run")
+    _last_rows_in_a_wal(db, keep=0.6)
+    before = _snapshot(bag)
+    refused = _convert(bag, tmp_path / "out")
+    assert not refused.ok and not (tmp_path / "out").exists()
+    message = refused.failed[0].message
+    assert "write-ahead log run.db3-wal" in message and "wal_checkpoint(TRUNCATE)" in message, message
+    assert "metadata.yaml lists" in message and "--salvage" in message, message
+    assert "(the recorder did not close the database)" in message, message
+
+    salvaged = _convert(bag, tmp_path / "salvaged", salvage=True)
+    assert salvaged.ok, salvaged.failed
+    assert "run.db3-wal" in salvaged.describe() and "not read" in salvaged.describe(), salvaged.describe()
+    assert 0 < _gelsight_frames(tmp_path / "salvaged") < FRAMES * 0.7
+    assert _snapshot(bag) == before  # the recording is only read (no -shm, no merged log)
+
+    # What the message says to run, on a copy, gets every message back.
+    copy = tmp_path / "copy"
+    shutil.copytree(bag, copy)
+    connection = sqlite3.connect(copy / db.name)
+    connection.execute("PRAGMA wal_checkpoint(TRUNCATE)")
+    connection.close()
+    merged = _convert(copy, tmp_path / "merged")
+    assert merged.ok, merged.failed
+    assert _gelsight_frames(tmp_path / "merged") > FRAMES * 0.7
+
+
+def test_a_database_whose_tables_are_in_its_log_alone_says_to_merge_it(tmp_path: Path) -> None:
+    """A recorder killed before the log's first merge leaves the tables in the -wal alone: the
+    database does not open, and the hint is the merge, not a recovery of a damaged database."""
+    bag, db = _sqlite_bag(tmp_path / "run")
+    source = sqlite3.connect(db)
+    schema = [sql for (sql,) in source.execute("SELECT sql FROM sqlite_master WHERE sql IS NOT NULL")]
+    names = [name for (name,) in source.execute("SELECT name FROM sqlite_master WHERE type = 'table'")]
+    tables = {name: source.execute(f"SELECT * FROM {name}").fetchall() for name in names}
+    source.close()
+    db.unlink()
+    connection = sqlite3.connect(db)
+    connection.execute("PRAGMA journal_mode=WAL")
+    connection.execute("PRAGMA wal_autocheckpoint=0")
+    for sql in schema:
+        connection.execute(sql)
+    for name, rows in tables.items():
+        if rows:
+            connection.executemany(f"INSERT INTO {name} VALUES ({','.join('?' * len(rows[0]))})", rows)
+    connection.commit()
+    _keep_unmerged(connection, db)
+    message = _convert(bag, tmp_path / "out").failed[0].message
+    assert "cannot open bag" in message and "wal_checkpoint(TRUNCATE)" in message, message
+    assert ".recover" not in message and "--salvage" not in message, message
+
+
+def test_a_database_short_of_what_metadata_lists_is_refused(tmp_path: Path) -> None:
+    bag, db = _sqlite_bag(tmp_path / "run")
+    connection = sqlite3.connect(db)
+    (count,) = connection.execute("SELECT count(*) FROM messages").fetchone()
+    connection.execute(
+        "DELETE FROM messages WHERE id IN (SELECT id FROM messages ORDER BY timestamp DESC LIMIT ?)",
+        (count // 2,),
+    )
+    connection.commit()
+    connection.close()
+    kept = count - count // 2
+    refused = _convert(bag, tmp_path / "out")
+    message = refused.failed[0].message
+    assert f"holds {kept} of the {count} messages metadata.yaml lists" in message, message
+    assert f"{GELSIGHT} " in message and "ros2 bag reindex" in message and "--salvage" in message, message
+
+    salvaged = _convert(bag, tmp_path / "salvaged", salvage=True)
+    assert salvaged.ok, salvaged.failed
+    assert f"read {kept} of the {count} messages metadata.yaml lists" in salvaged.describe()
+
+
+def _split_in_two(bag: Path) -> None:
+    """Rewrite an MCAP bag as the two files of a split recording, metadata.yaml listing only the
+    first (written at the split; the recorder was killed after closing the second)."""
+    from mcap.writer import Writer
+    from rosbags.highlevel import AnyReader
+
+    with AnyReader([bag]) as reader:
+        connections = list(reader.connections)
+        messages = [(c.id, t, bytes(raw)) for c, t, raw in reader.messages()]
+    for old in bag.glob("*.mcap"):
+        old.unlink()
+    half = len(messages) // 2
+    for index, part in enumerate((messages[:half], messages[half:])):
+        with (bag / f"run_{index}.mcap").open("wb") as stream:
+            writer = Writer(stream)
+            writer.start(profile="ros2", library="test")
+            channels = {}
+            for connection in connections:
+                schema = writer.register_schema(
+                    connection.msgtype, "ros2msg", connection.msgdef.data.encode()
+                )
+                channels[connection.id] = writer.register_channel(connection.topic, "cdr", schema)
+            for cid, log_ns, raw in part:
+                writer.add_message(channels[cid], log_ns, raw, log_ns)
+            writer.finish()
+    metadata = yaml.safe_load((bag / "metadata.yaml").read_text())
+    info = metadata["rosbag2_bagfile_information"]
+    info["relative_file_paths"] = ["run_0.mcap"]
+    info["files"] = [{**info["files"][0], "path": "run_0.mcap", "message_count": half}]
+    (bag / "metadata.yaml").write_text(yaml.safe_dump(metadata))
+
+
+def test_a_storage_file_metadata_does_not_list_is_refused_and_read_with_salvage(tmp_path: Path) -> None:
+    bag = write_lab_bag(tmp_path / "run", storage="mcap", frames=FRAMES, contacts=[(5, 50)]).path
+    assert _convert(bag, tmp_path / "whole").ok
+    _split_in_two(bag)
+    refused = _convert(bag, tmp_path / "out")
+    message = refused.failed[0].message
+    assert "run_1.mcap is in the folder but not in metadata.yaml's relative_file_paths" in message, message
+    assert "ros2 bag reindex" in message and "--salvage" in message, message
+
+    salvaged = _convert(bag, tmp_path / "salvaged", salvage=True)
+    assert salvaged.ok, salvaged.failed
+    assert "read run_1.mcap too, which metadata.yaml does not list" in salvaged.describe()
+    # Every frame of the grasp, from both files.
+    assert _gelsight_frames(tmp_path / "salvaged") == _gelsight_frames(tmp_path / "whole") > 0
 
 
 @pytest.mark.parametrize(
