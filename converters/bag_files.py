@@ -10,12 +10,16 @@ silence.
   storage file that its `relative_file_paths` does not list are lost data too. Each is a
   SourceFormatError unless `salvage`, which reads what it can (every storage file of the folder)
   and says what it did not in the reader's `notes`.
+* A folder holding a `.mcap` or `.db3` but no metadata.yaml (the recorder was killed before it
+  wrote it) is a ROS 2 bag as well: a lone storage file is read on its own (an MCAP file embeds
+  its schemas and summary, a `.db3` its tables), several are an error saying to reindex.
 
 The user's files are only ever read: SQLite databases are opened immutable, by rosbags.
 """
 
 from __future__ import annotations
 
+import os
 from collections import Counter
 from collections.abc import Sequence
 from pathlib import Path, PurePath
@@ -35,6 +39,9 @@ STORAGE_SUFFIXES = (".mcap", ".db3")  # what rosbags reads without metadata.yaml
 COMPRESSED_SUFFIXES = (".mcap.zstd", ".db3.zstd")  # rosbag2 file compression
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 SQLITE_MAGIC = b"SQLite format 3\x00"
+# A folder with more entries than this before a storage file is no bag without metadata.yaml
+# (bag detection stays cheap on image datasets of 100,000 files a folder).
+SCAN_LIMIT = 64
 TOPICS_SHOWN = 4  # topics named in a message about lost messages
 
 
@@ -222,14 +229,60 @@ def storage_files(folder: Path) -> list[Path]:
     return sorted(p for p in folder.iterdir() if p.name.endswith(suffixes) and p.is_file())
 
 
+def is_ros2_storage(path: Path) -> bool:
+    """A ROS 2 storage file by its first bytes: an MCAP file of the `ros2` profile (vtlog's own
+    episodes are MCAP files too), or an SQLite database named `.db3`."""
+    try:
+        with path.open("rb") as stream:
+            head = stream.read(256)
+    except OSError:
+        return False
+    if path.suffix == ".db3":
+        return head.startswith(SQLITE_MAGIC)
+    if path.suffix != ".mcap" or not head.startswith(MCAP_MAGIC) or head[8:9] != b"\x01":
+        return False
+    # Header record: opcode, uint64 length, then the profile as a uint32-length string.
+    start = len(MCAP_MAGIC) + 9
+    length = int.from_bytes(head[start : start + 4], "little")
+    return head[start + 4 : start + 4 + length] == b"ros2"
+
+
+def lone_recordings(folder: Path, limit: int | None = SCAN_LIMIT) -> list[Path]:
+    """The ROS 2 storage files of a folder that has no metadata.yaml (a recorder killed before
+    writing it); empty for any other folder, and for one with no such file among its first
+    `limit` entries (a folder of vtlog episodes or images)."""
+    if not folder.is_dir() or (folder / METADATA).exists():
+        return []
+    found: list[Path] = []
+    try:
+        with os.scandir(folder) as entries:
+            for count, entry in enumerate(entries):
+                if limit is not None and count >= limit and not found:
+                    return []
+                path = Path(entry.path)
+                if entry.name.endswith(STORAGE_SUFFIXES) and entry.is_file() and is_ros2_storage(path):
+                    found.append(path)
+    except OSError:
+        return []
+    return sorted(found)
+
+
+def is_ros2_bag(path: Path) -> bool:
+    """A ROS 2 bag folder: metadata.yaml, or ROS 2 storage files without one."""
+    return path.is_dir() and ((path / METADATA).is_file() or bool(lone_recordings(path)))
+
+
 def bag_reader(bag: Path, salvage: bool, typestore: Typestore) -> AnyReader:
-    """The reader of `bag` (unopened): SourceFormatError for a `.bag` that is no bag. A ROS 2
-    reader's `check` compares what it read with metadata.yaml once it is open."""
+    """The reader of `bag` (unopened): SourceFormatError for a `.bag` that is no bag, and for a
+    folder of several storage files but no metadata.yaml unless `salvage`. A ROS 2 reader's
+    `check` compares what it read with metadata.yaml once it is open."""
     refused = not_a_bag(bag)
     if refused:
         raise SourceFormatError(refused, path=bag)
     if bag.is_file():
         return AnyReader([bag], default_typestore=typestore)
+    if not (bag / METADATA).exists():
+        return _reader_without_metadata(bag, salvage, typestore)
     info = _metadata(bag)
     if info is None:  # rosbags says what is wrong with it
         return CheckedReader(bag, [bag], typestore, salvage=salvage)
@@ -244,25 +297,47 @@ def bag_reader(bag: Path, salvage: bool, typestore: Typestore) -> AnyReader:
     return CheckedReader(bag, files, typestore, salvage=True, unlisted=unlisted)
 
 
+def _reader_without_metadata(bag: Path, salvage: bool, typestore: Typestore) -> CheckedReader:
+    files = lone_recordings(bag, limit=None)
+    names = ", ".join(p.name for p in files) or "no storage file"
+    if not files or (len(files) > 1 and not salvage):
+        raise SourceFormatError(
+            f"has {names} but no metadata.yaml (the recorder was killed before writing it): run "
+            f"`ros2 bag reindex {bag}` (on a copy) to write it, then convert"
+            + (", or pass --salvage to read each file without it" if len(files) > 1 else ""),
+            path=bag,
+        )
+    note = (
+        f"no metadata.yaml: read {names} on {'its' if len(files) == 1 else 'their'} own (the "
+        f"recorder was killed before writing it; `ros2 bag reindex {bag}` writes it)"
+    )
+    return CheckedReader(bag, files, typestore, salvage=salvage, notes=[note])
+
+
 def salvage_reads(bag: Path) -> bool:
     """Whether --salvage can read `bag` should it not open (`bag_salvage`: ROS 1 and MCAP)."""
     return bag.is_file() or any(bag.glob("*.mcap"))
 
 
 def storage_of(bag: Path) -> str | None:
-    """What a `.bag` file that is no bag is ('empty file, not a bag'); None for any other bag
-    (`_bag_format` says it)."""
-    if not bag.is_file():
+    """What a `.bag` file that is no bag is ('empty file, not a bag'), or 'ROS 2 bag without
+    metadata.yaml, mcap storage (x.mcap)'; None for any other bag (`_bag_format` says it)."""
+    if bag.is_file():
+        refused = not_a_bag(bag)
+        if refused is None:
+            return None
+        size = bag.stat().st_size
+        if size == 0:
+            return "empty file, not a bag"
+        if size < len(ROS1_MAGIC) and refused.startswith("holds only"):
+            return f"the first {size} bytes of a ROS 1 bag's magic, no bag"
+        return "not a ROS 1 bag (no #ROSBAG V2.0 magic)"
+    if (bag / METADATA).exists():
         return None
-    refused = not_a_bag(bag)
-    if refused is None:
-        return None
-    size = bag.stat().st_size
-    if size == 0:
-        return "empty file, not a bag"
-    if size < len(ROS1_MAGIC) and refused.startswith("holds only"):
-        return f"the first {size} bytes of a ROS 1 bag's magic, no bag"
-    return "not a ROS 1 bag (no #ROSBAG V2.0 magic)"
+    files = lone_recordings(bag, limit=None)
+    kinds = sorted({"mcap" if p.suffix == ".mcap" else "sqlite3" for p in files})
+    names = ", ".join(p.name for p in files)
+    return f"ROS 2 bag without metadata.yaml, {'/'.join(kinds)} storage ({names})"
 
 
 def _metadata(bag: Path) -> dict[str, Any] | None:

@@ -45,7 +45,14 @@ from rosbags.interfaces import ConnectionExtRosbag1
 from rosbags.typesys import Stores, get_typestore
 from tqdm import tqdm
 
-from converters.bag_files import CheckedReader, bag_reader, salvage_reads, storage_of, unmerged_log_hint
+from converters.bag_files import (
+    CheckedReader,
+    bag_reader,
+    is_ros2_bag,
+    salvage_reads,
+    storage_of,
+    unmerged_log_hint,
+)
 from converters.bag_salvage import SalvagedBag, describe_salvage, ros1_chunk_compression
 from converters.base import (
     IGNORED_ROOT_NAMES,
@@ -114,7 +121,7 @@ HEADER_TYPES = frozenset({IMAGE, COMPRESSED, "sensor_msgs/msg/JointState"})  # a
 
 
 def _is_ros2_bag(path: Path) -> bool:
-    return path.is_dir() and (path / "metadata.yaml").is_file()
+    return is_ros2_bag(path)  # metadata.yaml, or storage files a killed recorder left without one
 
 
 def _is_bag(path: Path) -> bool:
@@ -159,7 +166,7 @@ def episode_stems(bags: list[Path], root: Path) -> dict[Path, str]:
 
 def _bag_format(bag: Path) -> str:
     """'ROS 1 bag, lz4 chunks' or 'ROS 2 bag, mcap storage, zstd file compression'."""
-    other = storage_of(bag)  # not a bag at all
+    other = storage_of(bag)  # not a bag at all, or a ROS 2 bag without metadata.yaml
     if other:
         return other
     if bag.is_file():

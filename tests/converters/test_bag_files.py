@@ -1,7 +1,7 @@
 """A bag's files checked before converting (`converters.bag_files`): a sqlite3 bag whose
 write-ahead log was never merged, a storage short of what metadata.yaml lists or holding a file
-it does not list, files named .bag that are no bag, and a damaged sqlite3 bag (where --salvage
-cannot help)."""
+it does not list, a folder without metadata.yaml, files named .bag that are no bag, and a damaged
+sqlite3 bag (where --salvage cannot help)."""
 
 from __future__ import annotations
 
@@ -13,6 +13,7 @@ import pytest
 import yaml
 
 from converters.pipeline import ConversionSummary, convert_sources
+from converters.rosbag import CONVERTER
 from converters.source_report import inspect_sources
 from tests.converters.lab_bags import write_lab_bag
 from vtlog.episode import Episode
@@ -192,6 +193,38 @@ def test_a_storage_file_metadata_does_not_list_is_refused_and_read_with_salvage(
     assert "read run_1.mcap too, which metadata.yaml does not list" in salvaged.describe()
     # Every frame of the grasp, from both files.
     assert _gelsight_frames(tmp_path / "salvaged") == _gelsight_frames(tmp_path / "whole") > 0
+
+
+@pytest.mark.parametrize(("storage", "suffix"), [("mcap", ".mcap"), ("sqlite3", ".db3")])
+def test_a_bag_folder_without_metadata_converts_saying_so(tmp_path: Path, storage: str, suffix: str) -> None:
+    bag = write_lab_bag(tmp_path / "bags" / "run", storage=storage, frames=FRAMES, contacts=[(5, 50)]).path
+    whole = _convert(tmp_path / "bags", tmp_path / "whole")
+    (bag / "metadata.yaml").unlink()
+    summary = _convert(tmp_path / "bags", tmp_path / "out")
+    assert summary.ok, summary.failed
+    assert f"no metadata.yaml: read run{suffix} on its own" in summary.describe(), summary.describe()
+    assert "ros2 bag reindex" in summary.describe()
+    assert [p.relative_to(tmp_path / "out") for p in (tmp_path / "out").rglob("*.mcap")] == [
+        p.relative_to(tmp_path / "whole") for p in (tmp_path / "whole").rglob("*.mcap")
+    ]
+    assert _gelsight_frames(tmp_path / "out") == _gelsight_frames(tmp_path / "whole") > 0
+    assert whole.ok
+    [report] = inspect_sources(tmp_path / "bags")
+    assert report.format.startswith("ROS 2 bag without metadata.yaml"), report.format
+
+    # Several storage files without metadata.yaml: which belong together is not known.
+    shutil.copy(next(bag.glob(f"*{suffix}")), bag / f"other{suffix}")
+    several = _convert(bag, tmp_path / "several")
+    message = several.failed[0].message
+    assert "but no metadata.yaml" in message and f"ros2 bag reindex {bag}" in message, message
+
+
+def test_a_folder_of_episodes_is_not_taken_for_a_bag(tmp_path: Path) -> None:
+    """vtlog's own episodes are MCAP files too, of no `ros2` profile."""
+    write_lab_bag(tmp_path / "bags" / "run", storage="mcap", frames=FRAMES, contacts=[(5, 50)])
+    assert _convert(tmp_path / "bags", tmp_path / "out").ok
+    [episode] = (tmp_path / "out").rglob("*.mcap")
+    assert not CONVERTER.detect(tmp_path / "out") and not CONVERTER.detect(episode)
 
 
 @pytest.mark.parametrize(
