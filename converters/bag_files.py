@@ -13,6 +13,7 @@ silence.
 * A folder holding a `.mcap` or `.db3` but no metadata.yaml (the recorder was killed before it
   wrote it) is a ROS 2 bag as well: a lone storage file is read on its own (an MCAP file embeds
   its schemas and summary, a `.db3` its tables), several are an error saying to reindex.
+* A bag passed as one of its files (a storage file, metadata.yaml) is its folder (`bag_of_file`).
 
 The user's files are only ever read: SQLite databases are opened immutable, by rosbags.
 """
@@ -270,6 +271,21 @@ def lone_recordings(folder: Path, limit: int | None = SCAN_LIMIT) -> list[Path]:
 def is_ros2_bag(path: Path) -> bool:
     """A ROS 2 bag folder: metadata.yaml, or ROS 2 storage files without one."""
     return path.is_dir() and ((path / METADATA).is_file() or bool(lone_recordings(path)))
+
+
+def bag_of_file(path: Path) -> Path | None:
+    """The ROS 2 bag folder a file passed by itself belongs to (its metadata.yaml or one of its
+    storage files), else None."""
+    if not path.is_file():
+        return None
+    folder = path.parent
+    if (folder / METADATA).is_file() and (
+        path.name == METADATA or path.name.endswith(STORAGE_SUFFIXES + COMPRESSED_SUFFIXES)
+    ):
+        return folder
+    if not (folder / METADATA).exists() and is_ros2_storage(path):
+        return folder
+    return None
 
 
 def bag_reader(bag: Path, salvage: bool, typestore: Typestore) -> AnyReader:

@@ -47,6 +47,7 @@ from tqdm import tqdm
 
 from converters.bag_files import (
     CheckedReader,
+    bag_of_file,
     bag_reader,
     is_ros2_bag,
     salvage_reads,
@@ -131,8 +132,9 @@ def _is_bag(path: Path) -> bool:
 def _bags(src: Path) -> list[Path]:
     if _is_bag(src):
         return [src]
-    if src.is_file() and src.suffix in (".mcap", ".db3") and _is_ros2_bag(src.parent):
-        return [src.parent]
+    folder = bag_of_file(src)  # a bag folder's storage file or metadata.yaml, passed by itself
+    if folder is not None:
+        return [folder]
     found: list[Path] = []
     if src.is_dir():
         _find_bags(src, SEARCH_DEPTH, found)
@@ -143,8 +145,11 @@ bags_below = _bags
 
 
 def bag_root(src: Path) -> Path:
-    """The folder a source's bags are named from: `src` itself, or the folder of a lone bag."""
-    return (src if src.is_dir() and not _is_bag(src) else src.parent).resolve()
+    """The folder a source's bags are named from: `src` itself, or the folder of a lone bag (also
+    when given as one of its files, or as `.` from inside it: the bag's name and dataset do not
+    depend on how it was passed)."""
+    bag = bag_of_file(src.resolve()) or src.resolve()
+    return bag if bag.is_dir() and not _is_bag(bag) else bag.parent
 
 
 def episode_stems(bags: list[Path], root: Path) -> dict[Path, str]:

@@ -1,7 +1,8 @@
 """A bag's files checked before converting (`converters.bag_files`): a sqlite3 bag whose
 write-ahead log was never merged, a storage short of what metadata.yaml lists or holding a file
-it does not list, a folder without metadata.yaml, files named .bag that are no bag, and a damaged
-sqlite3 bag (where --salvage cannot help)."""
+it does not list, a folder without metadata.yaml, files named .bag that are no bag, a damaged
+sqlite3 bag (where --salvage cannot help), and a bag passed as its folder, one of its files or
+`.`, all one bag."""
 
 from __future__ import annotations
 
@@ -266,3 +267,22 @@ def test_a_damaged_sqlite3_bag_is_not_offered_salvage(tmp_path: Path) -> None:
         ".recover" in salvaged and "--salvage cannot read a sqlite3 database that does not open" in salvaged
     ), salvaged
     assert "see the hint without --salvage" not in salvaged
+
+
+@pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
+def test_a_bag_has_one_name_however_it_is_passed(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, storage: str
+) -> None:
+    bag = write_lab_bag(tmp_path / "lab" / "run", storage=storage, frames=FRAMES, contacts=[(5, 50)]).path
+    out = tmp_path / "out"
+    first = _convert(bag, out)
+    assert first.ok and first.converted, first.failed
+    [episode] = [p.relative_to(out).as_posix() for p in out.rglob("*.mcap")]
+    assert episode.startswith("lab/") and first.notes[0].startswith("run: "), (episode, first.notes)
+    storage_file = next(p for p in bag.iterdir() if p.suffix in (".mcap", ".db3"))
+    monkeypatch.chdir(bag)
+    for passed in (storage_file, bag / "metadata.yaml", Path()):
+        again = _convert(passed, out)
+        assert again.ok and again.converted == [] and len(again.skipped) == 1, (passed, again.describe())
+        assert again.notes[0].startswith("run: "), (passed, again.notes)
+    assert [p.relative_to(out).as_posix() for p in out.rglob("*.mcap")] == [episode]
