@@ -332,7 +332,7 @@ def _reader_without_metadata(bag: Path, salvage: bool, typestore: Typestore) -> 
 
 def salvage_reads(bag: Path) -> bool:
     """Whether --salvage can read `bag` should it not open (`bag_salvage`: ROS 1 and MCAP)."""
-    return bag.is_file() or any(bag.glob("*.mcap"))
+    return bag.is_file() or any(bag.glob("*.mcap")) or any(bag.glob("*.mcap.zstd"))
 
 
 def storage_of(bag: Path) -> str | None:

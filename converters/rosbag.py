@@ -266,10 +266,13 @@ def _damaged_bag_hint(bag: Path) -> str:
     if unmerged:
         return unmerged
     storages = {p.suffix for p in bag.iterdir() if p.is_file()}
-    if ".mcap" in storages:
+    if ".mcap" in storages or any(bag.glob("*.mcap.zstd")):
+        first = (
+            "`zstd -d FILE.mcap.zstd` (rosbag2's file compression), then " if ".mcap" not in storages else ""
+        )
         return (
-            ". An MCAP bag cut short has no summary: `mcap recover FILE -o FIXED.mcap` (the mcap CLI) "
-            "keeps every complete chunk; put FIXED.mcap in place of FILE and convert again"
+            f". An MCAP bag cut short has no summary: {first}`mcap recover FILE -o FIXED.mcap` (the mcap "
+            "CLI) keeps every complete chunk; put FIXED.mcap in place of FILE and convert again"
         )
     return (
         ". A sqlite3 bag cut short has a damaged database: `sqlite3 FILE.db3 .recover | sqlite3 FIXED.db3` "
