@@ -473,8 +473,8 @@ class RosbagConverter:
             shown_as or bag.name, strategy, self.split, windows, roles, dropped, scan, infer_phases
         )
         salvaged = describe_salvage(reader)
-        if salvaged:
-            summary += f"; cut short: {salvaged}"
+        if salvaged:  # a bag cut short, or one whose storage and metadata.yaml disagree
+            summary += f"; {'cut short: ' if isinstance(reader, SalvagedBag) else ''}{salvaged}"
         gripper_unused = scan.gripper_problem if not scan.joint_width else None
         if gripper_unused:
             summary += f"; gripper not used to split: {gripper_unused}"
