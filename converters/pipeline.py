@@ -56,6 +56,7 @@ class ConversionSummary:
     failed: list[EpisodeFailure] = field(default_factory=list)
     kept_out: bool = False  # True when failures made the run write nothing
     cleaned: list[Path] = field(default_factory=list)  # what killed runs had left in OUT
+    superseded: list[str] = field(default_factory=list)  # episodes their source no longer makes
     # Per source recording: how it was split, what was kept, dropped and inferred (rosbag).
     notes: list[str] = field(default_factory=list)
 
@@ -70,6 +71,14 @@ class ConversionSummary:
             text += "; nothing written (use --keep-going to convert the others)"
         if self.cleaned:
             text += f"; removed {len(self.cleaned)} leftovers of killed runs"
+        if self.superseded:
+            count = len(self.superseded)
+            which = (
+                "1 episode its source no longer makes"
+                if count == 1
+                else f"{count} episodes their sources no longer make"
+            )
+            text += f"; removed {which} ({', '.join(self.superseded)})"
         return "\n".join((text, *self.notes))
 
 
@@ -223,6 +232,7 @@ def convert_sources(
         summary.kept_out = True
         return summary
     if not tasks:
+        _remove_superseded(planned, out_dir, summary)
         return summary
     created = not out_dir.exists()
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -234,6 +244,8 @@ def convert_sources(
             summary.kept_out = True
         elif done:
             _commit(done, staging, out_dir, force, summary)
+        if not summary.kept_out:
+            _remove_superseded(planned, out_dir, summary)
     finally:
         shutil.rmtree(staging, ignore_errors=True)
         if created and not any(out_dir.iterdir()):
@@ -273,6 +285,40 @@ def _commit(
             entries[entry.path] = entry
         write_manifest(out_dir, entries.values())
         (out_dir / COMMIT_JOURNAL).unlink()
+
+
+def _remove_superseded(
+    planned: Sequence[tuple[Converter, EpisodeSource]], out_dir: Path, summary: ConversionSummary
+) -> None:
+    """Under OUT's lock: remove the episodes a source made before but no longer makes (a bag
+    converted again with another --split, or replaced by a shorter recording), so OUT never holds
+    the same grasp twice. Only for sources this run converted whole, without a failure."""
+    if not out_dir.is_dir():
+        return
+    failed = {failure.episode for failure in summary.failed}
+    made: dict[tuple[str, str], set[str]] = {}
+    spoiled: set[tuple[str, str]] = set()
+    for _, source in planned:
+        key = (source.root, source.source)
+        made.setdefault(key, set()).add(source.output_name)
+        if source.problem or _label(source) in failed:
+            spoiled.add(key)
+    with FolderLock(out_dir):
+        entries = {entry.path: entry for entry in read_manifest(out_dir)}
+        gone = [
+            path
+            for path, entry in entries.items()
+            if (key := (entry.source_root, entry.source)) in made
+            and key not in spoiled
+            and path not in made[key]
+        ]
+        if not gone:
+            return
+        for path in gone:
+            (out_dir / path).unlink(missing_ok=True)
+            del entries[path]
+        write_manifest(out_dir, entries.values())
+    summary.superseded.extend(sorted(gone))
 
 
 def finish_interrupted_commit(out_dir: Path) -> list[str]:

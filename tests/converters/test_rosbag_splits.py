@@ -310,3 +310,21 @@ def test_a_message_that_does_not_decode_fails_its_bag_by_name_and_keep_going_con
     )
     assert "does not decode" in failed.message and "bad.bag" in failed.message
     assert [p.name for p in (tmp_path / "out").rglob("*.mcap")] == ["good_000.mcap"]
+
+
+def test_a_bag_converted_again_into_fewer_grasps_leaves_no_stale_episode(tmp_path: Path) -> None:
+    bag = write_lab_bag(tmp_path / "two.bag", frames=200, contacts=[(20, 80), (130, 185)])
+    mapping = tmp_path / "map.yaml"
+    mapping.write_text(KIWI_MAP)
+    first = convert_sources([bag.path], tmp_path / "out", jobs=1, progress=False, topic_map=mapping)
+    assert first.ok and len(first.converted) == 2
+    again = convert_sources(
+        [bag.path], tmp_path / "out", jobs=1, progress=False, topic_map=mapping, split="none"
+    )
+    assert again.ok, again.failed
+    [path] = sorted((tmp_path / "out").rglob("*.mcap"))
+    assert path.name == "two_000.mcap" and Episode.open(path).info["grasp_split"] == "none"
+    manifest = (tmp_path / "out" / "manifest.jsonl").read_text().splitlines()
+    assert len(manifest) == 1 and "two_000.mcap" in manifest[0]
+    assert "removed 1 episode its source no longer makes (" in again.describe()
+    assert "two_001.mcap" in again.describe()
