@@ -732,7 +732,7 @@ class RosbagConverter:
                 grasp.finish(start_ns, end_ns, onset)
                 label = grasp.label
                 facts = {
-                    "object_class": str(label.get("object", episode.object)) if label else episode.object,
+                    "object_class": str(label.get("object") or episode.object) if label else episode.object,
                     "bag_start_ns": str(start_ns),
                     "bag_end_ns": str(end_ns),
                     "grasp_index": episode.details["grasp_index"],
@@ -761,7 +761,7 @@ class RosbagConverter:
             labels.update(
                 outcome=outcome,
                 status_code=contract.outcome_status_code(outcome),
-                force_threshold=float(label.get("threshold") or 0.0),
+                force_threshold=float(label["threshold"]),
             )
         frames = {_episode_topic(r).split("/")[1] + ":" + r: n for r, n in grasp.counts.items()}
         return ConvertedEpisode(labels, info, frames)
@@ -1256,7 +1256,7 @@ def _label_object(text: str) -> str:
         value = json.loads(text)
     except ValueError:
         return "unknown"
-    return str(value.get("object", "unknown")) if isinstance(value, dict) else "unknown"
+    return str(value.get("object") or "unknown") if isinstance(value, dict) else "unknown"
 
 
 def _parse_json(bag: Path, where: str, text: str) -> dict[str, Any]:
@@ -1275,8 +1275,13 @@ def _grasp_label(bag: Path, where: str, label: dict[str, Any]) -> Any:
         raise SourceFormatError(
             f"{where}: unknown outcome {outcome!r} (expected slip, safe or damage)", path=bag
         )
+    if label.get("threshold") is None:  # 0.0 would train as a real threshold
+        raise SourceFormatError(
+            f"{where}: the label has no threshold (the force it was grasped at): {json.dumps(label)[:80]}",
+            path=bag,
+        )
     try:
-        threshold = float(label.get("threshold") or 0.0)
+        threshold = float(label["threshold"])
     except (TypeError, ValueError) as err:
         raise SourceFormatError(
             f"{where}: threshold {label.get('threshold')!r} is not a number", path=bag
@@ -1284,7 +1289,7 @@ def _grasp_label(bag: Path, where: str, label: dict[str, Any]) -> Any:
     return messages.GraspLabel(
         outcome=contract.outcome_proto_value(outcome),
         force_threshold=threshold,
-        object_class=str(label.get("object", "")),
+        object_class=str(label.get("object") or "unknown"),
         status_code=contract.outcome_status_code(outcome),
     )
 

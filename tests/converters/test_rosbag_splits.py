@@ -328,3 +328,19 @@ def test_a_bag_converted_again_into_fewer_grasps_leaves_no_stale_episode(tmp_pat
     assert len(manifest) == 1 and "two_000.mcap" in manifest[0]
     assert "removed 1 episode its source no longer makes (" in again.describe()
     assert "two_001.mcap" in again.describe()
+
+
+def test_a_label_without_its_threshold_is_refused_and_an_empty_object_is_unknown(tmp_path: Path) -> None:
+    labels = [{"outcome": "slip", "object": "kiwi"}, {"outcome": "safe", "threshold": 7.0, "object": ""}]
+    bag = write_lab_bag(tmp_path / "lab.bag", frames=140, contacts=[(10, 50), (80, 120)], labels=labels)
+    mapping = tmp_path / "map.yaml"
+    mapping.write_text(KIWI_MAP)
+    summary = convert_sources(
+        [bag.path], tmp_path / "out", jobs=1, progress=False, topic_map=mapping, keep_going=True
+    )
+    [failed] = summary.failed
+    assert "the label has no threshold (the force it was grasped at)" in failed.message
+    [path] = sorted((tmp_path / "out").rglob("*.mcap"))
+    episode = Episode.open(path)
+    assert path.parent.name == "unknown" and episode.grasp_label is not None
+    assert (episode.grasp_label.object_class, episode.grasp_label.force_threshold) == ("unknown", 7.0)
