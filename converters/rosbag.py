@@ -304,6 +304,7 @@ class _Scan:
     joint_width: list[float] = field(default_factory=list)
     gripper_joints: tuple[str, ...] = ()  # whose summed position is the width (grasp_finder)
     gripper_problem: str | None = None  # why no joint could be chosen
+    gripper_closing_rises: bool = False  # the joint is an angle that grows as it closes
     gel_log: list[int] = field(default_factory=list)
     gel_capture: list[int] = field(default_factory=list)
     stamps: dict[str, list[int]] = field(default_factory=dict)  # header stamps (0: none) by topic
@@ -390,8 +391,13 @@ class RosbagConverter:
                     "grasp_split": plan.strategy,
                     "bag_summary": plan.summary,
                 }
-                if plan.gripper_joints:
+                if plan.gripper_joints and "gripper_state" in plan.roles:
                     details["gripper_joints"] = json.dumps(plan.gripper_joints)
+                    details["gripper_width"] = " + ".join(plan.gripper_joints) + (
+                        " (a joint angle that rises as the gripper closes, stored as recorded in width_m)"
+                        if plan.gripper_closing_rises
+                        else ""
+                    )
                 if plan.bag_time_topics:
                     details["bag_time_topics"] = json.dumps(plan.bag_time_topics, sort_keys=True)
                 if window.inferred is not None:
@@ -468,6 +474,9 @@ class RosbagConverter:
         finally:
             reader.close()
         strategy, windows = self._split(bag, roles, scan, bag_start, bag_end, infer_phases)
+        gripper_unused = scan.gripper_problem if not scan.joint_width else None
+        if gripper_unused:
+            roles.pop("gripper_state", None)  # no width to store: listed as dropped, and why
         dropped = {t: v for t, v in present.items() if t not in roles.values()}
         summary = _bag_summary(
             shown_as or bag.name, strategy, self.split, windows, roles, dropped, scan, infer_phases
@@ -475,9 +484,8 @@ class RosbagConverter:
         salvaged = describe_salvage(reader)
         if salvaged:  # a bag cut short, or one whose storage and metadata.yaml disagree
             summary += f"; {'cut short: ' if isinstance(reader, SalvagedBag) else ''}{salvaged}"
-        gripper_unused = scan.gripper_problem if not scan.joint_width else None
         if gripper_unused:
-            summary += f"; gripper not used to split: {gripper_unused}"
+            summary += f"; gripper JointState not kept nor used to split: {gripper_unused}"
         missing = self.topic_map.missing(set(present))
         if missing:
             summary += "; mapped but not in the bag: " + ", ".join(f"{r} ({t})" for r, t in missing.items())
@@ -491,6 +499,7 @@ class RosbagConverter:
             scan.bag_time_topics,
             missing,
             gripper_unused,
+            scan.gripper_closing_rises,
         )
 
     def _split(
@@ -508,6 +517,7 @@ class RosbagConverter:
         if scan.gripper_problem and not scan.joint_width and strategy == "gripper":
             raise SourceFormatError(scan.gripper_problem, path=bag)
         gripper, closing_rises = _gripper_grasps(scan, contact)
+        scan.gripper_closing_rises = closing_rises
         if strategy == "auto":
             if "phase" in roles:
                 strategy = "phase"
@@ -639,7 +649,7 @@ class RosbagConverter:
             report.problems.extend(_timing_problems(timing))
         report.roles = dict(roles)
         if plan and plan.gripper_unused:
-            report.problems.append(f"gripper not used to split: {plan.gripper_unused}")
+            report.problems.append(f"gripper JointState not kept nor used to split: {plan.gripper_unused}")
         for role, topic in (plan.missing if plan else {}).items():
             report.problems.append(f"the topic map's {role} topic {topic} is not in the bag")
         for topic, why in sorted(plan.bag_time_topics.items() if plan else ()):
@@ -744,6 +754,8 @@ class RosbagConverter:
                     facts["inferred"] = json.dumps(inferred, sort_keys=True)
                 if depth_note:
                     facts["gelsight_depth"] = depth_note
+                if "gripper_width" in episode.details:
+                    facts["gripper_width"] = episode.details["gripper_width"]
                 if bag_time:
                     facts["capture_time_from_bag_time"] = json.dumps(bag_time, sort_keys=True)
                 if grasp.out_of_order:
@@ -780,6 +792,7 @@ class BagPlan:
     bag_time_topics: dict[str, str] = field(default_factory=dict)  # capture time = bag time: why
     missing: dict[str, str] = field(default_factory=dict)  # role -> topics the map names, not here
     gripper_unused: str | None = None  # why the gripper's JointState gives no width
+    gripper_closing_rises: bool = False  # its joint is an angle that grows as it closes
 
 
 def _scan(

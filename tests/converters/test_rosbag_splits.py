@@ -110,6 +110,9 @@ def test_gripper_split_finds_the_gripper_joint_and_which_way_it_closes(
         widths = [m.message.width_m for m in episode.messages() if m.topic == "/gripper/state"]
         if layout == "panda":  # the two fingers' positions summed: the opening in metres
             assert min(widths) == pytest.approx(0.05) and max(widths) <= 0.085 + 1e-9
+            assert episode.info["gripper_width"] == "panda_finger_joint1 + panda_finger_joint2"
+        else:  # an angle is stored as recorded, and the metadata says so
+            assert episode.info["gripper_width"].startswith("finger_joint (a joint angle that rises")
 
 
 def test_a_joint_state_with_no_gripper_joint_says_to_name_it(tmp_path: Path) -> None:
@@ -125,7 +128,13 @@ def test_a_joint_state_with_no_gripper_joint_says_to_name_it(tmp_path: Path) -> 
     # auto goes on to the tactile contact, and says why the gripper was not used
     summary = convert_sources([bag.path], tmp_path / "out", jobs=1, progress=False, topic_map=mapping)
     assert summary.ok and "1 grasp split by contact (auto)" in summary.describe()
-    assert "gripper not used to split: the JointState on /joint_states has 7 joints" in summary.describe()
+    text = summary.describe()
+    assert (
+        "gripper JointState not kept nor used to split: the JointState on /joint_states has 7 joints" in text
+    )
+    assert "dropped 1 topic with no role: /joint_states (80)" in text  # no width to store: no NaN channel
+    [path] = sorted((tmp_path / "out").rglob("*.mcap"))
+    assert not Episode.open(path).has("/gripper/state")
     mapping.write_text(KIWI_MAP + "gripper_state: /joint_states\ngripper_joint: wrist\n")
     summary = convert_sources(
         [bag.path], tmp_path / "out2", jobs=1, progress=False, topic_map=mapping, split="gripper"
