@@ -569,11 +569,20 @@ class RosbagConverter:
                     f"the gripper on {roles['gripper_state']} never closed ({why}); try --split contact",
                     path=bag,
                 )
-            windows = [
-                _Window(scan.joint_log[s.first], scan.joint_log[s.last] + PHASE_SLACK_NS, "unknown", None)
-                for s in gripper
-            ]
             last = [s.last == len(scan.joint_log) - 1 for s in gripper]
+            # A grasp ends when the gripper opens: up to the first open sample (a JointState at
+            # 2 Hz is open half a second after its last closed one), or the recording's end.
+            windows = [
+                _Window(
+                    scan.joint_log[s.first],
+                    bag_end
+                    if cut
+                    else max(scan.joint_log[s.last] + PHASE_SLACK_NS, scan.joint_log[s.last + 1] - 1),
+                    "unknown",
+                    None,
+                )
+                for s, cut in zip(gripper, last, strict=True)
+            ]
             closing = "gripper closing" + (
                 f" ({' + '.join(scan.gripper_joints)} rising)" if closing_rises else ""
             )
@@ -590,7 +599,12 @@ class RosbagConverter:
                     path=bag,
                 )
             windows = [
-                _Window(scan.gel_log[s.first], scan.gel_log[s.last] + PHASE_SLACK_NS, "unknown", None)
+                _Window(
+                    scan.gel_log[s.first],
+                    bag_end if s.last == len(scan.gel_log) - 1 else scan.gel_log[s.last] + PHASE_SLACK_NS,
+                    "unknown",
+                    None,
+                )
                 for s in spans
             ]
             return strategy, [

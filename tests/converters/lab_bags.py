@@ -70,6 +70,7 @@ def write_lab_bag(
     zero_stamps: bool = False,
     early_stamped_frames: Sequence[int] = (),
     cut_gelsight_frame: int | None = None,
+    joint_every: int = 1,
     labels: bool | Sequence[dict[str, Any]] = False,
     gelsight_topic: str = "/gelsight/image/compressed",
     extra_gelsights: Sequence[str] = (),
@@ -95,7 +96,8 @@ def write_lab_bag(
     (7 joints, none a gripper's). `gelsight_clock_ns`: the GelSight stamps its frames by
     another clock starting there (a device's boot clock); `zero_stamps`: every header stamp 0; `early_stamped_frames`:
     GelSight frames stamped 2 frames early (before the one before, as a driver's threads do);
-    `cut_gelsight_frame`: that GelSight message's bytes cut in half (a corrupted record)."""
+    `cut_gelsight_frame`: that GelSight message's bytes cut in half (a corrupted record);
+    `joint_every`: the JointState on every n-th frame only (a slow gripper driver)."""
     from rosbags.typesys import Stores, get_typestore
 
     ros1 = storage == "ros1"
@@ -226,7 +228,7 @@ def write_lab_bag(
             for topic, every in extra_cameras:
                 if frame % every == 0:
                     put(topic, raw(stamp, "bgr8", colour, "wrist_camera"), stamp)
-            if joints:
+            if joints and frame % joint_every == 0:
                 arm = [f"panda_joint{i}" for i in range(1, 8)]
                 swing = [0.3 * np.sin(frame / 20 + i) for i in range(7)]
                 names, values = {

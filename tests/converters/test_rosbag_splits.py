@@ -353,3 +353,20 @@ def test_a_label_without_its_threshold_is_refused_and_an_empty_object_is_unknown
     episode = Episode.open(path)
     assert path.parent.name == "unknown" and episode.grasp_label is not None
     assert (episode.grasp_label.object_class, episode.grasp_label.force_threshold) == ("unknown", 7.0)
+
+
+def test_a_slow_joint_state_does_not_cut_the_grasp_short_and_one_held_to_the_end_keeps_its_frames(
+    tmp_path: Path,
+) -> None:
+    """At 2 Hz the gripper's last closed sample comes up to half a second before it opens: the
+    grasp runs to the first open sample. A grasp the recording cuts off runs to its last frame."""
+    slow = write_lab_bag(tmp_path / "slow.bag", frames=120, contacts=[(30, 66)], joints=True, joint_every=15)
+    held = write_lab_bag(tmp_path / "held.bag", frames=90, contacts=[(40, 89)], joints=True)
+    topic_map = KIWI_MAP + "gripper_state: /joint_states\n"
+    (tmp_path / "a").mkdir()
+    (tmp_path / "b").mkdir()
+    [slow_episode] = _convert(tmp_path / "a", slow.path, split="gripper", topic_map=topic_map)
+    assert slow_episode.frames("gelsight")[-1].capture_ns >= slow.frame_stamp(66)
+    [held_episode] = _convert(tmp_path / "b", held.path, topic_map=topic_map)
+    assert held_episode.frames("gelsight")[-1].capture_ns == held.frame_stamp(89)
+    assert held_episode.frames("camera")[-1].capture_ns == held.frame_stamp(89)
