@@ -486,6 +486,10 @@ class RosbagConverter:
             summary += f"; {'cut short: ' if isinstance(reader, SalvagedBag) else ''}{salvaged}"
         if gripper_unused:
             summary += f"; gripper JointState not kept nor used to split: {gripper_unused}"
+        contact = scan.contact.signal() if infer_phases else None
+        warnings = _plan_warnings(strategy, windows, scan, contact, roles, bag_start)
+        if warnings:
+            summary += "; " + "; ".join(warnings)
         missing = self.topic_map.missing(set(present))
         if missing:
             summary += "; mapped but not in the bag: " + ", ".join(f"{r} ({t})" for r, t in missing.items())
@@ -500,6 +504,7 @@ class RosbagConverter:
             missing,
             gripper_unused,
             scan.gripper_closing_rises,
+            warnings,
         )
 
     def _split(
@@ -662,6 +667,7 @@ class RosbagConverter:
             report.streams.append(timing)
             report.problems.extend(_timing_problems(timing))
         report.roles = dict(roles)
+        report.problems.extend(plan.warnings if plan else [])
         if plan and plan.gripper_unused:
             report.problems.append(f"gripper JointState not kept nor used to split: {plan.gripper_unused}")
         for role, topic in (plan.missing if plan else {}).items():
@@ -807,6 +813,7 @@ class BagPlan:
     missing: dict[str, str] = field(default_factory=dict)  # role -> topics the map names, not here
     gripper_unused: str | None = None  # why the gripper's JointState gives no width
     gripper_closing_rises: bool = False  # its joint is an angle that grows as it closes
+    warnings: list[str] = field(default_factory=list)  # what looks wrong but converts
 
 
 def _scan(
@@ -982,6 +989,76 @@ def _with_protocol_phases(
 def _span(start_ns: int, end_ns: int) -> str:
     """A grasp's bag-time span in seconds, as people read it (not 19-digit nanoseconds)."""
     return f"bag time {start_ns / 1e9:.3f} s .. {end_ns / 1e9:.3f} s"
+
+
+# A grasp whose GelSight frames number less than this share of what its stream's rate gives.
+SPARSE_SHARE = 0.5
+
+
+def _plan_warnings(
+    strategy: str,
+    windows: list[_Window],
+    scan: _Scan,
+    contact: ContactSignal | None,
+    roles: dict[str, str],
+    bag_start: int,
+) -> list[str]:
+    """What looks wrong in a bag's grasps but converts: the summary and inspect say it."""
+    warnings: list[str] = []
+    if scan.gripper_closing_rises and strategy == "gripper":
+        joint = " + ".join(scan.gripper_joints)
+        warnings.append(
+            f"{joint} is read as a joint that rises as the gripper closes (an angle, as a Robotiq's), as "
+            "the tactile contact is where it is high; were it a width, the GelSight was in contact when "
+            f"the recording started, and its no-contact frame (the first {REFERENCE_FRAMES}) is a contact"
+        )
+    at = lambda ns: f"{(ns - bag_start) / 1e9:.3f} s"  # noqa: E731 - as inspect lists the grasps
+    gel = scan.gel_log
+    touching = contact.spans() if contact is not None else []
+    for index, window in enumerate(windows):
+        inside = [i for i, t in enumerate(gel) if window.start_ns <= t <= window.end_ns]
+        spans = [s for s in touching if inside and s.last >= inside[0] and s.first <= inside[-1]]
+        if contact is not None and contact.has_contact and inside and not spans:
+            hint = " (a label may mark its grasp's start, not its end: try --split gripper or contact)"
+            warnings.append(f"grasp {index} shows no tactile contact{hint if strategy == 'label' else ''}")
+        if strategy == "gripper" and len(spans) > 1:
+            warnings.append(
+                f"grasp {index}: the tactile contact releases and resumes {_count(len(spans) - 1, 'time')} while "
+                "the gripper stays closed (two grasps without a full opening? try --split contact)"
+            )
+        if window.inferred and window.inferred.get("grasp_end", "").startswith("end of the recording"):
+            warnings.append(f"grasp {index} ends with the recording")
+        if len(gel) > 2 and inside:
+            period = statistics.median(b - a for a, b in pairwise(gel)) or 1
+            expected = (window.end_ns - window.start_ns) / period
+            if len(inside) < SPARSE_SHARE * expected:
+                warnings.append(
+                    f"grasp {index} has {_count(len(inside), 'GelSight frame')} over "
+                    f"{(window.end_ns - window.start_ns) / 1e9:.2f} s, its stream's rate gives {expected:.0f}"
+                )
+    for span in touching if strategy in ("label", "gripper") else []:
+        onset = gel[span.first]
+        if not any(w.start_ns <= onset <= w.end_ns for w in windows):
+            warnings.append(f"a tactile contact at {at(onset)} lies outside every grasp (not kept)")
+    camera = roles.get("camera_color")
+    capture = {
+        t: (scan.log_times[t] if t in scan.bag_time_topics else scan.stamps.get(t, [])) for t in scan.stamps
+    }
+    cam = sorted(c for c in capture.get(camera or "", []) if c)
+    grasp_gel = [
+        c
+        for c, t in zip(scan.gel_capture, gel, strict=False)
+        if any(w.start_ns <= t <= w.end_ns for w in windows)
+    ]
+    if len(cam) > 1 and grasp_gel:
+        error = largest_pairing_error_ns(grasp_gel, cam) or 0
+        cam_period = statistics.median(b - a for a, b in pairwise(cam))
+        if error > max(2 * cam_period, 100_000_000):
+            warnings.append(
+                f"GelSight frames of the grasps are up to {error / 1e6:.0f} ms from the nearest camera frame "
+                f"(its period {cam_period / 1e6:.0f} ms): the camera misses part of them, or the clocks disagree"
+            )
+    return warnings
 
 
 def _count(number: int, noun: str) -> str:

@@ -71,7 +71,7 @@ def write_lab_bag(
     early_stamped_frames: Sequence[int] = (),
     cut_gelsight_frame: int | None = None,
     joint_every: int = 1,
-    labels: bool | Sequence[dict[str, Any]] = False,
+    labels: bool | Sequence[dict[str, Any] | None] = False,
     gelsight_topic: str = "/gelsight/image/compressed",
     extra_gelsights: Sequence[str] = (),
     extra_cameras: Sequence[tuple[str, int]] = (),
@@ -86,7 +86,7 @@ def write_lab_bag(
     """`frames` frames at 30 Hz; the GelSight is pressed during each (onset, release) frame range
     of `contacts`. `extra_cameras` are (topic, every n-th frame); `unmapped` topics carry
     std_msgs/String. With `labels`, a /grasp/label follows each release (a safe kiwi, or the
-    given label of each contact in turn). `depth_encoding` is a
+    given label of each contact in turn; None: no label after that contact). `depth_encoding` is a
     raw encoding or "compressedDepth" (on /camera/aligned_depth_to_color/image_raw/compressedDepth);
     `gelsight_format` a CompressedImage format string (its codec png or jpeg); `compression`
     "bz2"/"lz4" (ROS 1 chunks) or "file"/"message" (ROS 2 zstd). `dropped_gelsight_frames` are
@@ -251,8 +251,8 @@ def write_lab_bag(
             for topic in unmapped:
                 put(topic, types["std_msgs/msg/String"](data=f"tf {frame}"), stamp)
             released = [i for i, (_, release) in enumerate(contacts) if frame == release + 3]
-            if labels and released:
-                label = labels[released[0]] if not isinstance(labels, bool) else None
+            label = None if isinstance(labels, bool) or not released else labels[released[0]]
+            if labels and released and (label is not None or isinstance(labels, bool)):
                 text = json.dumps(label or {"outcome": "safe", "threshold": 8.0, "object": "kiwi"})
                 put("/grasp/label", types["std_msgs/msg/String"](data=text), stamp)
     return result

@@ -10,6 +10,7 @@ import pytest
 from click.testing import CliRunner
 
 from converters.pipeline import convert_sources
+from converters.rosbag import RosbagConverter
 from tests.converters.lab_bags import write_lab_bag
 from tests.converters.source_fixtures import make_bag
 from vtlog.episode import Episode
@@ -370,3 +371,30 @@ def test_a_slow_joint_state_does_not_cut_the_grasp_short_and_one_held_to_the_end
     [held_episode] = _convert(tmp_path / "b", held.path, topic_map=topic_map)
     assert held_episode.frames("gelsight")[-1].capture_ns == held.frame_stamp(89)
     assert held_episode.frames("camera")[-1].capture_ns == held.frame_stamp(89)
+
+
+def test_what_looks_wrong_but_converts_is_said_in_the_summary_and_by_inspect(tmp_path: Path) -> None:
+    mapping = tmp_path / "map.yaml"
+    mapping.write_text(KIWI_MAP)
+    unlabelled = write_lab_bag(
+        tmp_path / "one_label.bag",
+        frames=140,
+        contacts=[(10, 50), (80, 120)],
+        labels=[{"outcome": "safe", "threshold": 7.0, "object": "kiwi"}, None],
+    )
+    sparse = write_lab_bag(
+        tmp_path / "sparse.bag", frames=90, contacts=[(20, 89)], dropped_gelsight_frames=range(30, 89)
+    )
+    expected = {
+        unlabelled.path: "a tactile contact at 2.667 s lies outside every grasp (not kept)",
+        sparse.path: "grasp 0 ends with the recording",
+    }
+    for bag, warning in expected.items():
+        summary = convert_sources(
+            [bag], tmp_path / "out" / bag.stem, jobs=1, progress=False, topic_map=mapping
+        )
+        assert summary.ok and warning in summary.describe(), summary.describe()
+        report = RosbagConverter().with_topic_map(mapping).inspect_bag(bag)
+        assert warning in report.problems and not report.failing
+    report = RosbagConverter().with_topic_map(mapping).with_split("none").inspect_bag(sparse.path)
+    assert any(p.startswith("grasp 0 has 31 GelSight frames over") for p in report.problems), report.problems
