@@ -411,7 +411,10 @@ class RosbagConverter:
                         source=relative,
                         files=files,
                         details=details,
-                        problem=window.problem,
+                        # the conversion names the bag file in its failure, as for any other
+                        problem=window.problem
+                        if window.problem is None or str(bag) in window.problem
+                        else f"{bag}: {window.problem}",
                     )
                 )
         return planned
@@ -474,6 +477,7 @@ class RosbagConverter:
         finally:
             reader.close()
         strategy, windows = self._split(bag, roles, scan, bag_start, bag_end, infer_phases)
+        windows = [_with_frames_checked(bag, w, roles, scan) for w in windows]
         gripper_unused = scan.gripper_problem if not scan.joint_width else None
         if gripper_unused:
             roles.pop("gripper_state", None)  # no width to store: listed as dropped, and why
@@ -644,17 +648,21 @@ class RosbagConverter:
         log_times: dict[str, list[int]] = {}
         stamps: dict[str, list[int] | None] = {}
         types: dict[str, str] = {}
+        content = _ContentCheck(bag, plan.windows if plan else [])
         try:
             for connection, log_ns, raw in reader.messages():
                 topic = connection.topic
                 types[topic] = connection.msgtype
                 log_times.setdefault(topic, []).append(log_ns)
-                if stamps.setdefault(topic, []) is None:
+                if stamps.setdefault(topic, []) is None and topic not in by_topic:
                     continue
                 try:
-                    header = getattr(reader.deserialize(raw, connection.msgtype), "header", None)
+                    message = reader.deserialize(raw, connection.msgtype)
                 except Exception:  # a type rosbags cannot decode: timing from bag time only
-                    header = None
+                    message = None
+                if topic in by_topic and message is not None:
+                    content.check(by_topic[topic], connection.msgtype, topic, log_ns, message)
+                header = getattr(message, "header", None)
                 known = stamps[topic]
                 if header is None or known is None:
                     stamps[topic] = None
@@ -662,6 +670,8 @@ class RosbagConverter:
                     known.append(int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec))
         finally:
             reader.close()
+        report.problems.extend(content.problems)
+        report.failing += content.failing
         for topic in sorted(log_times):
             timing = stream_timing(topic, types[topic], by_topic.get(topic), log_times[topic], stamps[topic])
             report.streams.append(timing)
@@ -797,6 +807,42 @@ class RosbagConverter:
             )
         frames = {_episode_topic(r).split("/")[1] + ":" + r: n for r, n in grasp.counts.items()}
         return ConvertedEpisode(labels, info, frames)
+
+
+class _ContentCheck:
+    """inspect's look at each role message as the conversion will read it, without decoding
+    pixels: image headers (encoding, size, step, data length), one size per stream, label and
+    decision JSON. The first problem of each topic is said; any inside a grasp fails it."""
+
+    def __init__(self, bag: Path, windows: list[_Window]) -> None:
+        self.bag, self.windows = bag, windows
+        self.shapes = StreamShapes()
+        self.problems: list[str] = []
+        self._reported: set[str] = set()
+        self._failing: set[int] = set()
+
+    def check(self, role: str, msgtype: str, topic: str, log_ns: int, message: Any) -> None:
+        where = f"{topic} at log time {log_ns}"
+        try:
+            if _is_image_role(role):
+                image = stored_image(self.bag, where, msgtype, message, depth=role == "camera_depth")
+                self.shapes.check(topic, image.header, f"{self.bag}: {where}")
+            elif role == "label":
+                _grasp_label(self.bag, where, _parse_json(self.bag, where, str(message.data)))
+            elif role == "decision":
+                _decision(self.bag, where, str(message.data))
+        except SourceFormatError as err:
+            if topic not in self._reported or not _is_image_role(role):  # a stream: one line
+                self._reported.add(topic)
+                self.problems.append(str(err))
+            self._failing.update(
+                i for i, w in enumerate(self.windows) if w.start_ns - PHASE_SLACK_NS <= log_ns <= w.end_ns
+            )
+
+    @property
+    def failing(self) -> int:
+        """The grasps a refused message falls in."""
+        return len(self._failing)
 
 
 @dataclass(frozen=True)
@@ -993,6 +1039,22 @@ def _span(start_ns: int, end_ns: int) -> str:
 
 # A grasp whose GelSight frames number less than this share of what its stream's rate gives.
 SPARSE_SHARE = 0.5
+
+
+def _with_frames_checked(bag: Path, window: _Window, roles: dict[str, str], scan: _Scan) -> _Window:
+    """`window` with a problem where it holds no GelSight or colour frame (the sensor died, or
+    started late): the conversion refuses such a grasp, and inspect says so before."""
+    if window.problem:
+        return window
+    for role in ("gelsight", "camera_color"):
+        times = scan.log_times.get(roles[role], [])
+        low = bisect_left(times, window.start_ns - PHASE_SLACK_NS)
+        if low == len(times) or times[low] > window.end_ns:
+            return replace(
+                window,
+                problem=f"{bag}: grasp at {_span(window.start_ns, window.end_ns)} has no {roles[role]} frames",
+            )
+    return window
 
 
 def _plan_warnings(

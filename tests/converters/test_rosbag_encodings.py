@@ -10,10 +10,12 @@ from typing import Any
 
 import numpy as np
 import pytest
+from click.testing import CliRunner
 
 from converters.pipeline import convert_sources
 from tests.converters.lab_bags import write_lab_bag
 from vtlog.episode import Episode, contract, validate_episode
+from vtlog_cli.main import cli
 
 TOPIC_MAP = "gelsight: /gelsight/image/compressed\n"
 CAMERA = "/camera/color/image_raw"
@@ -195,3 +197,18 @@ def test_image_sizes_that_do_not_add_up_say_what_is_wrong(
     broken = _with_camera_changed(bag.path, tmp_path / "broken.bag", change)
     message = _conversion_failure(tmp_path, broken)
     assert f"broken.bag: {CAMERA} at log time " in message and expected in message, message
+
+
+def test_inspect_finds_what_the_conversion_would_refuse_before_it_runs(tmp_path: Path) -> None:
+    """The image headers and label JSON are checked as the conversion reads them (no pixel
+    decoded): inspect lists the problem, says the grasp would be refused, and exits 1."""
+    bag = write_lab_bag(tmp_path / "run.bag", frames=70, contacts=[(5, 65)])
+    broken = _with_camera_changed(bag.path, tmp_path / "broken.bag", _cut)
+    mapping = tmp_path / "map.yaml"
+    mapping.write_text(TOPIC_MAP)
+    result = CliRunner().invoke(cli, ["inspect", str(broken), "--topic-map", str(mapping)])
+    assert result.exit_code == 1, result.output
+    assert "100 fewer than height x step = 2304: truncated" in result.output
+    assert "conversion would refuse 1 grasp" in result.output
+    clean = CliRunner().invoke(cli, ["inspect", str(bag.path), "--topic-map", str(mapping)])
+    assert clean.exit_code == 0 and "no problems found" in clean.output, clean.output
