@@ -332,7 +332,10 @@ def _reader_without_metadata(bag: Path, salvage: bool, typestore: Typestore) -> 
 
 def salvage_reads(bag: Path) -> bool:
     """Whether --salvage can read `bag` should it not open (`bag_salvage`: ROS 1 and MCAP)."""
-    return bag.is_file() or any(bag.glob("*.mcap")) or any(bag.glob("*.mcap.zstd"))
+    if bag.is_file():
+        return True
+    # An MCAP file of 100 bytes or less holds no complete chunk: nothing to salvage from it.
+    return any(f.stat().st_size > 100 for f in bag.glob("*.mcap")) or any(bag.glob("*.mcap.zstd"))
 
 
 def storage_of(bag: Path) -> str | None:

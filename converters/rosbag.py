@@ -267,17 +267,37 @@ def _damaged_bag_hint(bag: Path) -> str:
         return unmerged
     storages = {p.suffix for p in bag.iterdir() if p.is_file()}
     if ".mcap" in storages or any(bag.glob("*.mcap.zstd")):
+        files = sorted(bag.glob("*.mcap"))
+        if files and all(f.stat().st_size <= MCAP_SMALLEST_CHUNK for f in files):
+            sizes = ", ".join(f"{f.name} is {f.stat().st_size} bytes" for f in files)
+            return f". {sizes}: the recorder wrote no message, there is nothing to recover"
+        cut = [f.name for f in files if not _ends_as_mcap(f)] or ["FILE"]
         first = (
             "`zstd -d FILE.mcap.zstd` (rosbag2's file compression), then " if ".mcap" not in storages else ""
         )
         return (
-            f". An MCAP bag cut short has no summary: {first}`mcap recover FILE -o FIXED.mcap` (the mcap "
-            "CLI) keeps every complete chunk; put FIXED.mcap in place of FILE and convert again"
+            f". An MCAP bag cut short has no summary: {first}`mcap recover {cut[0]} -o FIXED.mcap` (the "
+            f"mcap CLI) keeps every complete chunk; put FIXED.mcap in place of {cut[0]}, rebuild "
+            "metadata.yaml with `ros2 bag reindex DIR` (its message counts change), and convert again"
         )
     return (
         ". A sqlite3 bag cut short has a damaged database: `sqlite3 FILE.db3 .recover | sqlite3 FIXED.db3` "
         "salvages its rows, and `ros2 bag reindex DIR` rebuilds metadata.yaml"
     )
+
+
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+MCAP_SMALLEST_CHUNK = 100  # bytes: an MCAP file this small holds its header at most, no message
+
+
+def _ends_as_mcap(path: Path) -> bool:
+    """Whether an MCAP file ends with its closing magic (one cut short does not)."""
+    size = path.stat().st_size
+    if size < len(MCAP_MAGIC):
+        return False
+    with path.open("rb") as stream:
+        stream.seek(size - len(MCAP_MAGIC))
+        return stream.read() == MCAP_MAGIC
 
 
 @dataclass(frozen=True)
@@ -420,6 +440,8 @@ class RosbagConverter:
         return planned
 
     def _roles(self, bag: Path, reader: AnyReader | SalvagedBag) -> dict[str, str]:
+        if not reader.connections:
+            raise SourceFormatError("the bag declares no topics (the recording is empty)", path=bag)
         present = {c.topic: c.msgtype for c in reader.connections}
         roles = self.topic_map.resolve(set(present))
         for role, topic in roles.items():

@@ -42,12 +42,21 @@ STRING = "std_msgs/msg/String"
 
 DEFAULT_TOPICS: dict[str, tuple[str, ...]] = {
     "gelsight": ("/gelsight/image_raw", "/gelsight/image_raw/compressed"),
-    "camera_color": ("/camera/color/image_raw", "/camera/color/image_raw/compressed"),
+    # realsense2_camera 4.x (ROS 2) names its node `camera` inside the namespace `camera`.
+    "camera_color": (
+        "/camera/color/image_raw",
+        "/camera/color/image_raw/compressed",
+        "/camera/camera/color/image_raw",
+        "/camera/camera/color/image_raw/compressed",
+    ),
     "camera_depth": (
         "/camera/aligned_depth_to_color/image_raw",
         "/camera/aligned_depth_to_color/image_raw/compressedDepth",
+        "/camera/camera/aligned_depth_to_color/image_raw",
+        "/camera/camera/aligned_depth_to_color/image_raw/compressedDepth",
     ),
-    "gripper_state": ("/gripper/joint_states",),
+    # A robot's /joint_states too: its gripper joint is found by name (grasp_finder).
+    "gripper_state": ("/gripper/joint_states", "/joint_states"),
     "max_depth": ("/gelsight/max_depth",),
     "phase": ("/grasp/phase",),
     "label": ("/grasp/label",),

@@ -71,6 +71,7 @@ def write_lab_bag(
     early_stamped_frames: Sequence[int] = (),
     cut_gelsight_frame: int | None = None,
     joint_every: int = 1,
+    camera_topic: str = "/camera/color/image_raw",
     labels: bool | Sequence[dict[str, Any] | None] = False,
     gelsight_topic: str = "/gelsight/image/compressed",
     extra_gelsights: Sequence[str] = (),
@@ -97,7 +98,8 @@ def write_lab_bag(
     another clock starting there (a device's boot clock); `zero_stamps`: every header stamp 0; `early_stamped_frames`:
     GelSight frames stamped 2 frames early (before the one before, as a driver's threads do);
     `cut_gelsight_frame`: that GelSight message's bytes cut in half (a corrupted record);
-    `joint_every`: the JointState on every n-th frame only (a slow gripper driver)."""
+    `joint_every`: the JointState on every n-th frame only (a slow gripper driver); `camera_topic`:
+    the colour camera's topic."""
     from rosbags.typesys import Stores, get_typestore
 
     ros1 = storage == "ros1"
@@ -126,7 +128,7 @@ def write_lab_bag(
         depth_topic += "/compressedDepth"
     topics = {
         gelsight_topic: compressed,
-        "/camera/color/image_raw": image,
+        camera_topic: image,
         depth_topic: compressed if depth_encoding == "compressedDepth" else image,
         **dict.fromkeys(extra_gelsights, compressed),
         **{t: image for t, _ in extra_cameras},
@@ -206,7 +208,7 @@ def write_lab_bag(
                 )
                 put(topic, message, stamp, cut=frame == cut_gelsight_frame and topic == gelsight_topic)
             put(
-                "/camera/color/image_raw",
+                camera_topic,
                 raw(stamp, colour_encoding, _colour(rng, colour_encoding), frame_id),
                 stamp,
             )

@@ -286,3 +286,16 @@ def test_a_bag_has_one_name_however_it_is_passed(
         assert again.ok and again.converted == [] and len(again.skipped) == 1, (passed, again.describe())
         assert again.notes[0].startswith("run: "), (passed, again.notes)
     assert [p.relative_to(out).as_posix() for p in out.rglob("*.mcap")] == [episode]
+
+
+def test_an_mcap_bag_cut_before_its_first_message_is_said_to_hold_nothing(tmp_path: Path) -> None:
+    bag = write_lab_bag(tmp_path / "tiny", storage="mcap", frames=10, contacts=[]).path
+    [storage] = bag.glob("*.mcap")
+    storage.write_bytes(storage.read_bytes()[:8])  # the recorder killed after the magic
+    summary = convert_sources([bag], tmp_path / "out", jobs=1, progress=False)
+    [failed] = summary.failed
+    assert (
+        f"{storage.name} is 8 bytes: the recorder wrote no message, there is nothing to recover"
+        in failed.message
+    )
+    assert "--salvage" not in failed.message and "mcap recover" not in failed.message

@@ -398,3 +398,21 @@ def test_what_looks_wrong_but_converts_is_said_in_the_summary_and_by_inspect(tmp
         assert warning in report.problems and not report.failing
     report = RosbagConverter().with_topic_map(mapping).with_split("none").inspect_bag(sparse.path)
     assert any(p.startswith("grasp 0 has 31 GelSight frames over") for p in report.problems), report.problems
+
+
+def test_realsense2_camera_4_topics_and_joint_states_need_no_topic_map(tmp_path: Path) -> None:
+    """ROS 2's realsense2_camera 4.x doubles the namespace (/camera/camera/...), and a robot's
+    gripper is most often on /joint_states: both are found without a map."""
+    bag = write_lab_bag(
+        tmp_path / "ros2",
+        storage="mcap",
+        frames=120,
+        contacts=[(20, 100)],
+        joints=True,
+        joint_layout="panda",
+        gelsight_topic="/gelsight/image_raw/compressed",
+        camera_topic="/camera/camera/color/image_raw",
+    )
+    summary = convert_sources([bag.path], tmp_path / "out", jobs=1, progress=False)
+    assert summary.ok, summary.failed
+    assert "1 grasp split by gripper (auto)" in summary.describe()
