@@ -719,7 +719,7 @@ class RosbagConverter:
                 why = (
                     "; ".join(f"{k}: {v}" for k, v in sorted(window.inferred.items()))
                     if window.inferred
-                    else f"from the {plan.strategy} topic"
+                    else ("the whole bag" if plan.strategy == "none" else f"from the {plan.strategy} topic")
                 )
                 span = f"{(window.start_ns - base) / 1e9:.3f} s .. {(window.end_ns - base) / 1e9:.3f} s"
                 report.grasps.append(
@@ -1035,6 +1035,18 @@ def _with_protocol_phases(
     pinch_from = "tactile contact onset" if onset is not None else "first GelSight frame (no contact seen)"
     pinch, slide = (phases.pinch[1] + 1 - phases.pinch[0], phases.slide[1] + 1 - phases.slide[0])
     short = f"; the paper's {PROTOCOL_FRAMES}: the grasp ends sooner"
+    # The paper's 30 frames are 1 s at its 30 Hz; a faster or slower GelSight is said so.
+    period = (
+        statistics.median(b - a for a, b in pairwise(scan.gel_log[inside[0] : inside[-1] + 1]))
+        if len(inside) > 1
+        else 0
+    )
+    hz = 1e9 / period if period else PAPER_RATE_HZ
+    rate = (
+        ""
+        if abs(hz / PAPER_RATE_HZ - 1) < 0.2
+        else f"; {PROTOCOL_FRAMES / hz:.2f} s at this GelSight's {hz:.0f} Hz, the paper's 1 s at 30 Hz"
+    )
     end = {"gripper": "gripper opening", "contact": "tactile contact release"}.get(found_by, found_by)
     if ends_with_recording:
         still = "the gripper still closed" if found_by == "gripper" else "still in contact"
@@ -1042,11 +1054,13 @@ def _with_protocol_phases(
     inferred = {
         "grasp_start": found_by if found_by != "contact" else "tactile contact onset",
         "grasp_end": end,
-        "pinch": f"{pinch} GelSight frames from the {pinch_from} (paper protocol"
+        "pinch": f"{_count(pinch, 'GelSight frame')} from the {pinch_from} (paper protocol"
         + (short if pinch < PROTOCOL_FRAMES else "")
+        + rate
         + ")",
-        "slide": f"the next {slide} GelSight frames (paper protocol"
+        "slide": f"the next {_count(slide, 'GelSight frame')} (paper protocol"
         + (short if slide < PROTOCOL_FRAMES else "")
+        + rate
         + ")",
     }
     if found_by == "gripper":
@@ -1059,6 +1073,7 @@ def _span(start_ns: int, end_ns: int) -> str:
     return f"bag time {start_ns / 1e9:.3f} s .. {end_ns / 1e9:.3f} s"
 
 
+PAPER_RATE_HZ = 30.0  # the paper's GelSight and camera rate (design/method.md)
 # A grasp whose GelSight frames number less than this share of what its stream's rate gives.
 SPARSE_SHARE = 0.5
 
