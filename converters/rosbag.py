@@ -1111,9 +1111,9 @@ def _plan_warnings(
             "the tactile contact is where it is high; were it a width, the GelSight was in contact when "
             f"the recording started, and its no-contact frame (the first {REFERENCE_FRAMES}) is a contact"
         )
-    at = lambda ns: f"{(ns - bag_start) / 1e9:.3f} s"  # noqa: E731 - as inspect lists the grasps
     gel = scan.gel_log
     touching = contact.spans() if contact is not None else []
+    period = (statistics.median(b - a for a, b in pairwise(gel)) or 1) if len(gel) > 2 else 0
     for index, window in enumerate(windows):
         inside = [i for i, t in enumerate(gel) if window.start_ns <= t <= window.end_ns]
         spans = [s for s in touching if inside and s.last >= inside[0] and s.first <= inside[-1]]
@@ -1127,8 +1127,7 @@ def _plan_warnings(
             )
         if window.inferred and window.inferred.get("grasp_end", "").startswith("end of the recording"):
             warnings.append(f"grasp {index} ends with the recording")
-        if len(gel) > 2 and inside:
-            period = statistics.median(b - a for a, b in pairwise(gel)) or 1
+        if period and inside:
             expected = (window.end_ns - window.start_ns) / period
             if len(inside) < SPARSE_SHARE * expected:
                 warnings.append(
@@ -1138,12 +1137,16 @@ def _plan_warnings(
     for span in touching if strategy in ("label", "gripper") else []:
         onset = gel[span.first]
         if not any(w.start_ns <= onset <= w.end_ns for w in windows):
-            warnings.append(f"a tactile contact at {at(onset)} lies outside every grasp (not kept)")
-    camera = roles.get("camera_color")
-    capture = {
-        t: (scan.log_times[t] if t in scan.bag_time_topics else scan.stamps.get(t, [])) for t in scan.stamps
-    }
-    cam = sorted(c for c in capture.get(camera or "", []) if c)
+            # seconds from the bag's start, as inspect lists the grasps
+            warnings.append(
+                f"a tactile contact at {(onset - bag_start) / 1e9:.3f} s lies outside every grasp (not kept)"
+            )
+    camera = roles["camera_color"]
+    cam = sorted(
+        c
+        for c in (scan.log_times[camera] if camera in scan.bag_time_topics else scan.stamps.get(camera, []))
+        if c
+    )
     grasp_gel = [
         c
         for c, t in zip(scan.gel_capture, gel, strict=False)
