@@ -1074,6 +1074,7 @@ def _span(start_ns: int, end_ns: int) -> str:
 
 
 PAPER_RATE_HZ = 30.0  # the paper's GelSight and camera rate (design/method.md)
+MOSTLY_IN_CONTACT = 0.6  # a GelSight touching in more of its frames may have started in contact
 # A grasp whose GelSight frames number less than this share of what its stream's rate gives.
 SPARSE_SHARE = 0.5
 
@@ -1113,6 +1114,13 @@ def _plan_warnings(
         )
     gel = scan.gel_log
     touching = contact.spans() if contact is not None else []
+    touched = sum(span.last + 1 - span.first for span in touching)
+    if gel and touched > MOSTLY_IN_CONTACT * len(gel):
+        warnings.append(
+            f"the GelSight is in contact in {touched / len(gel):.0%} of its frames: were it in contact when "
+            f"the recording started, its no-contact frame (the first {REFERENCE_FRAMES}) is a contact, and "
+            "what is found as contact is its release"
+        )
     period = (statistics.median(b - a for a, b in pairwise(gel)) or 1) if len(gel) > 2 else 0
     for index, window in enumerate(windows):
         inside = [i for i, t in enumerate(gel) if window.start_ns <= t <= window.end_ns]
