@@ -39,6 +39,7 @@ METADATA = "metadata.yaml"
 STORAGE_SUFFIXES = (".mcap", ".db3")  # what rosbags reads without metadata.yaml
 COMPRESSED_SUFFIXES = (".mcap.zstd", ".db3.zstd")  # rosbag2 file compression
 MCAP_MAGIC = b"\x89MCAP0\r\n"
+MCAP_SMALLEST_CHUNK = 100  # bytes: an MCAP file this small holds its header at most, no message
 SQLITE_MAGIC = b"SQLite format 3\x00"
 # A folder with more entries than this before a storage file is no bag without metadata.yaml
 # (bag detection stays cheap on image datasets of 100,000 files a folder).
@@ -334,8 +335,8 @@ def salvage_reads(bag: Path) -> bool:
     """Whether --salvage can read `bag` should it not open (`bag_salvage`: ROS 1 and MCAP)."""
     if bag.is_file():
         return True
-    # An MCAP file of 100 bytes or less holds no complete chunk: nothing to salvage from it.
-    return any(f.stat().st_size > 100 for f in bag.glob("*.mcap")) or any(bag.glob("*.mcap.zstd"))
+    mcap = any(f.stat().st_size > MCAP_SMALLEST_CHUNK for f in bag.glob("*.mcap"))
+    return mcap or any(bag.glob("*.mcap.zstd"))
 
 
 def storage_of(bag: Path) -> str | None:

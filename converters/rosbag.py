@@ -46,6 +46,8 @@ from rosbags.typesys import Stores, get_typestore
 from tqdm import tqdm
 
 from converters.bag_files import (
+    MCAP_MAGIC,
+    MCAP_SMALLEST_CHUNK,
     CheckedReader,
     bag_of_file,
     bag_reader,
@@ -284,10 +286,6 @@ def _damaged_bag_hint(bag: Path) -> str:
         ". A sqlite3 bag cut short has a damaged database: `sqlite3 FILE.db3 .recover | sqlite3 FIXED.db3` "
         "salvages its rows, and `ros2 bag reindex DIR` rebuilds metadata.yaml"
     )
-
-
-MCAP_MAGIC = b"\x89MCAP0\r\n"
-MCAP_SMALLEST_CHUNK = 100  # bytes: an MCAP file this small holds its header at most, no message
 
 
 def _ends_as_mcap(path: Path) -> bool:
