@@ -392,7 +392,7 @@ class RosbagConverter:
                 planned.append(
                     EpisodeSource(
                         **base,
-                        object="unknown",
+                        object=contract.UNKNOWN_OBJECT,
                         episode_id=stems[bag],
                         source=relative,
                         files=files,
@@ -607,7 +607,7 @@ class RosbagConverter:
                     bag_end
                     if cut
                     else max(scan.joint_log[s.last] + PHASE_SLACK_NS, scan.joint_log[s.last + 1] - 1),
-                    "unknown",
+                    contract.UNKNOWN_OBJECT,
                     None,
                 )
                 for s, cut in zip(gripper, last, strict=True)
@@ -631,7 +631,7 @@ class RosbagConverter:
                 _Window(
                     scan.gel_log[s.first],
                     bag_end if s.last == len(scan.gel_log) - 1 else scan.gel_log[s.last] + PHASE_SLACK_NS,
-                    "unknown",
+                    contract.UNKNOWN_OBJECT,
                     None,
                 )
                 for s in spans
@@ -643,7 +643,9 @@ class RosbagConverter:
                 for w, s in zip(windows, spans, strict=True)
             ]
         label_objects = [_label_object(text) for kind, _, text in scan.events if kind == "label"]
-        whole = _Window(bag_start, bag_end, label_objects[-1] if label_objects else "unknown", None)
+        whole = _Window(
+            bag_start, bag_end, label_objects[-1] if label_objects else contract.UNKNOWN_OBJECT, None
+        )
         if infer_phases:
             whole = _with_protocol_phases(whole, scan, contact, "whole bag")
         return strategy, [whole]
@@ -1072,7 +1074,6 @@ def _span(start_ns: int, end_ns: int) -> str:
 
 
 PAPER_RATE_HZ = 30.0  # the paper's GelSight and camera rate (design/method.md)
-MOSTLY_IN_CONTACT = 0.6  # a GelSight touching in more of its frames may have started in contact
 # A grasp whose GelSight frames number less than this share of what its stream's rate gives.
 SPARSE_SHARE = 0.5
 
@@ -1112,13 +1113,6 @@ def _plan_warnings(
         )
     gel = scan.gel_log
     touching = contact.spans() if contact is not None else []
-    touched = sum(span.last + 1 - span.first for span in touching)
-    if gel and touched > MOSTLY_IN_CONTACT * len(gel):
-        warnings.append(
-            f"the GelSight is in contact in {touched / len(gel):.0%} of its frames: were it in contact when "
-            f"the recording started, its no-contact frame (the first {REFERENCE_FRAMES}) is a contact, and "
-            "what is found as contact is its release"
-        )
     period = (statistics.median(b - a for a, b in pairwise(gel)) or 1) if len(gel) > 2 else 0
     for index, window in enumerate(windows):
         inside = [i for i, t in enumerate(gel) if window.start_ns <= t <= window.end_ns]
@@ -1441,7 +1435,7 @@ def _split_grasps(
         if kind == "phase" and text == "pinch_start" and start is not None:
             # A new exploration begins: close the previous one.
             problem = None if not grasp_started else f"{bag}: grasp ending at {last} has no label"
-            windows.append((start, last, "unknown", problem))
+            windows.append((start, last, contract.UNKNOWN_OBJECT, problem))
             start = None
         if kind == "phase" and text.endswith("_start") and start is None:
             start, grasp_started, grasp_ended = log_ns, False, False
@@ -1459,7 +1453,7 @@ def _split_grasps(
         problem = (
             None if not grasp_started else f"{bag}: grasp starting at {start} has no grasp_end and label"
         )
-        windows.append((start, last if not grasp_started else bag_end, "unknown", problem))
+        windows.append((start, last if not grasp_started else bag_end, contract.UNKNOWN_OBJECT, problem))
     return windows
 
 
@@ -1467,8 +1461,12 @@ def _label_object(text: str) -> str:
     try:
         value = json.loads(text)
     except ValueError:
-        return "unknown"
-    return str(value.get("object") or "unknown") if isinstance(value, dict) else "unknown"
+        return contract.UNKNOWN_OBJECT
+    return (
+        str(value.get("object") or contract.UNKNOWN_OBJECT)
+        if isinstance(value, dict)
+        else contract.UNKNOWN_OBJECT
+    )
 
 
 def _parse_json(bag: Path, where: str, text: str) -> dict[str, Any]:
@@ -1501,7 +1499,7 @@ def _grasp_label(bag: Path, where: str, label: dict[str, Any]) -> Any:
     return messages.GraspLabel(
         outcome=contract.outcome_proto_value(outcome),
         force_threshold=threshold,
-        object_class=str(label.get("object") or "unknown"),
+        object_class=str(label.get("object") or contract.UNKNOWN_OBJECT),
         status_code=contract.outcome_status_code(outcome),
     )
 

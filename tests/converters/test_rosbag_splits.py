@@ -416,13 +416,3 @@ def test_realsense2_camera_4_topics_and_joint_states_need_no_topic_map(tmp_path:
     summary = convert_sources([bag.path], tmp_path / "out", jobs=1, progress=False)
     assert summary.ok, summary.failed
     assert "1 grasp split by gripper (auto)" in summary.describe()
-
-
-def test_a_gelsight_in_contact_most_of_the_recording_is_said_to_be_suspect(tmp_path: Path) -> None:
-    bag = write_lab_bag(tmp_path / "pressed.bag", frames=60, contacts=[(6, 59)])
-    mapping = tmp_path / "map.yaml"
-    mapping.write_text(KIWI_MAP)
-    report = RosbagConverter().with_topic_map(mapping).inspect_bag(bag.path)
-    assert any(p.startswith("the GelSight is in contact in 90% of its frames") for p in report.problems), (
-        report.problems
-    )

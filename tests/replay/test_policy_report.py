@@ -149,3 +149,16 @@ def test_grasps_the_truth_does_not_know_get_no_scores_and_no_paired_counts(tmp_p
     summary = summarize(result, {})  # a real recording: no simulator truth
     assert "policies" not in summary.overall and "paired" not in summary.overall
     assert "exact sign test" not in markdown_report(result, summary)
+
+
+def test_grasps_of_unknown_objects_do_not_score_the_object_classifier(tmp_path: Path) -> None:
+    """A lab bag's grasps split by its signals have no object: the fruit classifier's guess on
+    them is shown, not scored as wrong."""
+    result = replay_of(tmp_path, None)
+    for replay in result.episodes:
+        replay.predicted_object_class = "orange"
+    result.episodes[0].object_class = result.episodes[1].object_class = contract.UNKNOWN_OBJECT
+    summary = summarize(result, {})
+    assert summary.per_class["unknown"]["object_class_accuracy"] is None
+    assert summary.per_class["apple"]["object_class_accuracy"] == 0.0
+    assert summary.overall["object_class_accuracy"] == 0.0  # over the two apples only

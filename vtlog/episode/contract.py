@@ -69,6 +69,7 @@ PHASES: Final = ("pinch", "slide", "grasp")
 # protobuf value is the index + 1 (0 is OUTCOME_UNKNOWN).
 OUTCOMES: Final = ("slip", "safe", "damage")
 UNKNOWN_OUTCOME: Final = "unknown"
+UNKNOWN_OBJECT: Final = "unknown"  # a grasp no label names the object of (a bag split by its signals)
 
 
 def outcome_status_code(outcome: str) -> int:

@@ -154,7 +154,7 @@ def summarize(result: ReplayResult, truth: dict[str, SafeInterval]) -> ReplaySum
     """Accuracy, latency, decision counts, and truth-scored success per class and overall."""
     by_class: dict[str, list[EpisodeReplay]] = defaultdict(list)
     for replay in result.episodes:
-        by_class[replay.object_class or "unknown"].append(replay)
+        by_class[replay.object_class or contract.UNKNOWN_OBJECT].append(replay)
     groups = {**{name: by_class[name] for name in sorted(by_class)}, "all": result.episodes}
     per_class: dict[str, dict[str, Any]] = {}
     for name, replays in groups.items():
@@ -162,7 +162,12 @@ def summarize(result: ReplayResult, truth: dict[str, SafeInterval]) -> ReplaySum
         row["outcome_accuracy"] = _accuracy(
             [r.outcome_correct for r in replays if r.outcome_correct is not None]
         )
-        predicted = [r for r in replays if r.predicted_object_class is not None]
+        # Only episodes whose object is known can score the classifier (not a lab bag's grasps).
+        predicted = [
+            r
+            for r in replays
+            if r.predicted_object_class is not None and r.object_class not in ("", contract.UNKNOWN_OBJECT)
+        ]
         row["object_class_accuracy"] = _accuracy(
             [r.predicted_object_class == r.object_class for r in predicted]
         )
