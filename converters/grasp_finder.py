@@ -180,11 +180,25 @@ class ContactSignal:
 
     def onset_within(self, first: int, last: int) -> int | None:
         """The first frame of the first contact that reaches into [first, last], if any (not
-        before `first`)."""
-        for span in self.spans():
-            if span.last >= first and span.first <= last:
-                return max(span.first, first)
+        before `first`): the contact level there is set by that grasp's own peak, so a light
+        object grasped after a heavy one is found (a level from the whole recording's peak
+        missed it)."""
+        for span in self.spans_within(first, last):
+            return max(span.first, first)
         return None
+
+    def spans_within(self, first: int, last: int) -> list[Span]:
+        """Contact spans among frames [first, last], with levels from their own peak (none when
+        it is too weak to be a contact: CONTACT_MIN_SNR times the noise floor)."""
+        part = self.difference[first : last + 1]
+        if not len(part):
+            return []
+        peak = float(part.max())
+        if peak < max(CONTACT_MIN_SNR * self.noise, self.noise + CONTACT_MIN_LEVEL):
+            return []
+        enter = self.noise + CONTACT_ENTER * (peak - self.noise)
+        leave = self.noise + CONTACT_LEAVE * (peak - self.noise)
+        return [Span(s.first + first, s.last + first) for s in _spans(part > enter, part > leave)]
 
 
 class ContactTracker:

@@ -1116,7 +1116,7 @@ def _plan_warnings(
     period = (statistics.median(b - a for a, b in pairwise(gel)) or 1) if len(gel) > 2 else 0
     for index, window in enumerate(windows):
         inside = [i for i, t in enumerate(gel) if window.start_ns <= t <= window.end_ns]
-        spans = [s for s in touching if inside and s.last >= inside[0] and s.first <= inside[-1]]
+        spans = contact.spans_within(inside[0], inside[-1]) if contact is not None and inside else []
         if contact is not None and contact.has_contact and inside and not spans:
             hint = " (a label may mark its grasp's start, not its end: try --split gripper or contact)"
             warnings.append(f"grasp {index} shows no tactile contact{hint if strategy == 'label' else ''}")

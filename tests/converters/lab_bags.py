@@ -72,6 +72,7 @@ def write_lab_bag(
     cut_gelsight_frame: int | None = None,
     joint_every: int = 1,
     camera_topic: str = "/camera/color/image_raw",
+    contact_depths: Sequence[float] = (),
     labels: bool | Sequence[dict[str, Any] | None] = False,
     gelsight_topic: str = "/gelsight/image/compressed",
     extra_gelsights: Sequence[str] = (),
@@ -99,7 +100,8 @@ def write_lab_bag(
     GelSight frames stamped 2 frames early (before the one before, as a driver's threads do);
     `cut_gelsight_frame`: that GelSight message's bytes cut in half (a corrupted record);
     `joint_every`: the JointState on every n-th frame only (a slow gripper driver); `camera_topic`:
-    the colour camera's topic."""
+    the colour camera's topic; `contact_depths`: each contact's press, as a share of the full one
+    (a lighter or smaller object)."""
     from rosbags.typesys import Stores, get_typestore
 
     ros1 = storage == "ros1"
@@ -164,9 +166,10 @@ def write_lab_bag(
         )
 
     def depth_at(frame: int) -> float:
-        for onset, release in contacts:
+        for index, (onset, release) in enumerate(contacts):
             if onset <= frame <= release:
-                return min(1.0, (frame - onset + 1) / 5)
+                share = contact_depths[index] if index < len(contact_depths) else 1.0
+                return share * min(1.0, (frame - onset + 1) / 5)
         return 0.0
 
     def width_at(frame: int) -> float:

@@ -416,3 +416,21 @@ def test_realsense2_camera_4_topics_and_joint_states_need_no_topic_map(tmp_path:
     summary = convert_sources([bag.path], tmp_path / "out", jobs=1, progress=False)
     assert summary.ok, summary.failed
     assert "1 grasp split by gripper (auto)" in summary.describe()
+
+
+def test_a_light_grasp_after_a_heavy_one_is_found_at_its_own_contact_onset(tmp_path: Path) -> None:
+    """The contact level inside a grasp comes from that grasp's own peak: a strawberry pressed
+    after an apple (a seventh of its press) still starts its pinch at its contact onset."""
+    bag = write_lab_bag(
+        tmp_path / "two.bag",
+        frames=200,
+        contacts=[(20, 80), (130, 185)],
+        joints=True,
+        contact_depths=[1.0, 0.15],
+    )
+    episodes = _convert(tmp_path, bag.path, topic_map=KIWI_MAP + "gripper_state: /joint_states\n")
+    assert [_first_frame(e, "gelsight", "pinch") for e in episodes] == [
+        bag.frame_stamp(20),
+        bag.frame_stamp(130),
+    ]
+    assert all("no contact seen" not in json.loads(e.info["inferred"])["pinch"] for e in episodes)
