@@ -323,6 +323,7 @@ class _Scan:
     gripper_joints: tuple[str, ...] = ()  # whose summed position is the width (grasp_finder)
     gripper_problem: str | None = None  # why no joint could be chosen
     gripper_closing_rises: bool = False  # the joint is an angle that grows as it closes
+    gripper_closing_named: bool = False  # the topic map said which way it closes
     gel_log: list[int] = field(default_factory=list)
     gel_capture: list[int] = field(default_factory=list)
     stamps: dict[str, list[int]] = field(default_factory=dict)  # header stamps (0: none) by topic
@@ -545,7 +546,7 @@ class RosbagConverter:
         contact = scan.contact.signal() if infer_phases else None
         if scan.gripper_problem and not scan.joint_width and strategy == "gripper":
             raise SourceFormatError(scan.gripper_problem, path=bag)
-        gripper, closing_rises = _gripper_grasps(scan, contact)
+        gripper, closing_rises = _gripper_grasps(scan, contact, self.topic_map.gripper_closing)
         scan.gripper_closing_rises = closing_rises
         if strategy == "auto":
             if "phase" in roles:
@@ -990,12 +991,18 @@ def _bag_time_topics(log_times: dict[str, list[int]], stamps: dict[str, list[int
     return found
 
 
-def _gripper_grasps(scan: _Scan, contact: ContactSignal | None) -> tuple[list[Span], bool]:
+def _gripper_grasps(
+    scan: _Scan, contact: ContactSignal | None, closing: str | None = None
+) -> tuple[list[Span], bool]:
     """The gripper's closing-to-opening spans and whether its joint rises as it closes: a width
-    falls, a finger angle (a Robotiq's finger_joint) rises. The way whose spans hold more
-    tactile contact wins; without contact, a width is assumed."""
+    falls, a finger angle (a Robotiq's finger_joint) rises. `closing` (the topic map's
+    gripper_closing) says which; else the way whose spans hold more tactile contact wins, and
+    without contact a width is assumed."""
     falling = gripper_spans(scan.joint_width)
     rising = gripper_spans(scan.joint_width, closing_rises=True)
+    if closing is not None:
+        scan.gripper_closing_named = True
+        return (rising, True) if closing == "rises" else (falling, False)
     if contact is None or not contact.has_contact or not rising:
         return falling, False
     touching = [scan.gel_log[i] for s in contact.spans() for i in range(s.first, s.last + 1)]
@@ -1104,12 +1111,12 @@ def _plan_warnings(
 ) -> list[str]:
     """What looks wrong in a bag's grasps but converts: the summary and inspect say it."""
     warnings: list[str] = []
-    if scan.gripper_closing_rises and strategy == "gripper":
+    if scan.gripper_closing_rises and strategy == "gripper" and not scan.gripper_closing_named:
         joint = " + ".join(scan.gripper_joints)
         warnings.append(
-            f"{joint} is read as a joint that rises as the gripper closes (an angle, as a Robotiq's), as "
-            "the tactile contact is where it is high; were it a width, the GelSight was in contact when "
-            f"the recording started, and its no-contact frame (the first {REFERENCE_FRAMES}) is a contact"
+            f"{joint} is read as rising as the gripper closes (an angle, as a Robotiq's), from where the "
+            "tactile contact is; confirm it with gripper_closing: rises in the topic map (were it a width, "
+            "the GelSight touched when the recording started)"
         )
     gel = scan.gel_log
     touching = contact.spans() if contact is not None else []

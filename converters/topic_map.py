@@ -6,6 +6,7 @@ camera_color: /camera/color/image_raw
 camera_depth: /camera/aligned_depth_to_color/image_raw
 gripper_state: /gripper/joint_states
 gripper_joint: panda_finger_joint1     # which joint(s) of it are the gripper (a list is summed)
+gripper_closing: rises                 # or falls (a width); by default read from the tactile contact
 max_depth: /gelsight/max_depth
 phase: /grasp/phase
 label: /grasp/label
@@ -82,6 +83,7 @@ def role_types(role: str) -> frozenset[str]:
 
 
 MAIN_CAMERA_NAME = "realsense"
+GRIPPER_CLOSING = ("rises", "falls")  # how the gripper joint moves as it closes
 
 
 def extra_sensor_topic(role: str) -> str:
@@ -100,6 +102,7 @@ class TopicMap:
     # The JointState joints whose summed position is the gripper's width (none: found by name).
     gripper_joints: tuple[str, ...] = ()
     named: frozenset[str] = frozenset()  # roles the map names itself (not defaults): must be there
+    gripper_closing: str | None = None  # "rises" (an angle) or "falls" (a width); None: from contact
 
     def missing(self, present: set[str]) -> dict[str, str]:
         """Role -> its topics, of the roles the map names whose topics none is in a bag."""
@@ -156,9 +159,18 @@ def load_topic_map(path: Path) -> TopicMap:
     extra: dict[str, str] = {}
     names: dict[str, str] = {}
     joints: tuple[str, ...] = ()
+    closing: str | None = None
     named: set[str] = set()
     cameras: list[tuple[str, str]] = []
     for role, value in document.items():
+        if role == "gripper_closing":
+            if value not in GRIPPER_CLOSING:
+                raise SourceFormatError(
+                    f"gripper_closing is {value!r}; write rises (a finger angle) or falls (a width)",
+                    path=path,
+                )
+            closing = str(value)
+            continue
         if role == "gripper_joint":
             if isinstance(value, str):
                 joints = (value,)
@@ -178,7 +190,7 @@ def load_topic_map(path: Path) -> TopicMap:
                 extra[f"gelsight/{name}"], names[f"gelsight/{name}"] = topic, name
             continue
         if role not in DEFAULT_TOPICS:
-            known = ", ".join((*DEFAULT_TOPICS, "cameras", "gripper_joint"))
+            known = ", ".join((*DEFAULT_TOPICS, "cameras", "gripper_joint", "gripper_closing"))
             raise SourceFormatError(f"unknown role {role!r}; roles: {known}", path=path)
         named.add(role)
         if value is None:
@@ -210,4 +222,4 @@ def load_topic_map(path: Path) -> TopicMap:
         if topic in seen and seen[topic] != role:
             raise SourceFormatError(f"topic {topic} is mapped to both {seen[topic]} and {role}", path=path)
         seen[topic] = role
-    return TopicMap(topics, extra, names, joints, frozenset(named))
+    return TopicMap(topics, extra, names, joints, frozenset(named), closing)

@@ -9,8 +9,10 @@ from pathlib import Path
 import pytest
 from click.testing import CliRunner
 
+from converters.errors import SourceFormatError
 from converters.pipeline import convert_sources
 from converters.rosbag import RosbagConverter
+from converters.topic_map import load_topic_map
 from tests.converters.lab_bags import write_lab_bag
 from tests.converters.source_fixtures import make_bag
 from vtlog.episode import Episode
@@ -434,3 +436,23 @@ def test_a_light_grasp_after_a_heavy_one_is_found_at_its_own_contact_onset(tmp_p
         bag.frame_stamp(130),
     ]
     assert all("no contact seen" not in json.loads(e.info["inferred"])["pinch"] for e in episodes)
+
+
+def test_gripper_closing_in_the_map_confirms_a_rising_joint(tmp_path: Path) -> None:
+    bag = write_lab_bag(
+        tmp_path / "robotiq.bag",
+        frames=200,
+        contacts=[(20, 80), (130, 185)],
+        joints=True,
+        joint_layout="robotiq",
+    )
+    mapping = tmp_path / "map.yaml"
+    mapping.write_text(KIWI_MAP + "gripper_state: /joint_states\n")
+    guessed = RosbagConverter().with_topic_map(mapping).inspect_bag(bag.path)
+    assert any("confirm it with gripper_closing: rises" in p for p in guessed.problems), guessed.problems
+    mapping.write_text(KIWI_MAP + "gripper_state: /joint_states\ngripper_closing: rises\n")
+    told = RosbagConverter().with_topic_map(mapping).inspect_bag(bag.path)
+    assert not told.problems and len(told.grasps) == 2, told
+    mapping.write_text(KIWI_MAP + "gripper_closing: up\n")
+    with pytest.raises(SourceFormatError, match=r"write rises \(a finger angle\) or falls \(a width\)"):
+        load_topic_map(mapping)
