@@ -164,3 +164,15 @@ def test_fitting_leaves_the_callers_random_state_alone() -> None:
     before = torch.random.get_rng_state()
     assert fit_tactile_readout([[d] for d in depth], list(threshold), list(outcome)) is not None
     assert torch.equal(torch.random.get_rng_state(), before)
+
+
+def test_a_feature_far_outside_the_training_range_is_said_to_be() -> None:
+    """A real sensor's patch read by a simulator's fit: the tactile rule then takes the blend
+    rule's choice (vtlog.replay.engine), so the readout's extrapolation is never acted on."""
+    depth, _, threshold, outcome = _grasps(40, seed=0)
+    readout = fit_tactile_readout([[d] for d in depth], list(threshold), list(outcome))
+    assert readout is not None
+    mean, spread = float(readout.mean.flatten()[0]), float(readout.scale.flatten()[0])
+    assert readout.outside_range([mean + 3.9 * spread]) is None
+    far = readout.outside_range([mean + 8.5 * spread])
+    assert far is not None and "is 8.5 spreads from its training mean" in far

@@ -13,6 +13,7 @@ import pytest
 
 from vtlog.episode import contract
 from vtlog.policies.baselines import LabelledGrasp, learn_baselines
+from vtlog.policies.feature_readout import OUTSIDE_RANGE
 from vtlog.policies.scoring import GraspChoice, expected_calibration_error
 from vtlog.replay.engine import EpisodeReplay, ReplayResult
 from vtlog.replay.report import POLICIES, markdown_report, policy_summary_line, summarize, write_report
@@ -162,3 +163,10 @@ def test_grasps_of_unknown_objects_do_not_score_the_object_classifier(tmp_path: 
     assert summary.per_class["unknown"]["object_class_accuracy"] is None
     assert summary.per_class["apple"]["object_class_accuracy"] == 0.0
     assert summary.overall["object_class_accuracy"] == 0.0  # over the two apples only
+
+
+def test_the_report_says_where_the_tactile_rule_fell_back_outside_its_readout_range(tmp_path: Path) -> None:
+    result = replay_of(tmp_path, None)
+    result.episodes[2].decision_reasons["tactile"] = f"{OUTSIDE_RANGE} (pinch peak contact fraction 0.33 ...)"
+    text = markdown_report(result, summarize(result, {}))
+    assert "The tactile rule took the blend rule's choice on 1 episode(s)" in text and "(e2)" in text

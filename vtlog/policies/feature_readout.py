@@ -29,6 +29,10 @@ READOUT_WEIGHT_DECAY = 0.1
 readout fits noise and does worse than the fixed threshold it starts from (measured: 42% vs
 55% held-out success with 36 labels; 59% regularised; 82% with 150 labels)."""
 READOUT_WIDTH = 16
+# A feature this many training spreads from the training mean is outside what the readout knows:
+# its p(safe) there is an extrapolation (a real sensor's contact patch read by a simulator's fit).
+READOUT_RANGE_SD = 4.0
+OUTSIDE_RANGE = "outside the tactile readout's training range"  # how a decision's reason says so
 SAFE = 1
 
 
@@ -45,6 +49,22 @@ class FeatureReadout:
     def _fused(self, features: Sequence[float]) -> torch.Tensor:
         inputs = (torch.tensor([list(features)], dtype=torch.float32) - self.mean) / self.scale
         return self.head.fuse([inputs])
+
+    def outside_range(self, features: Sequence[float]) -> str | None:
+        """What lies further than READOUT_RANGE_SD training spreads from the training mean, said;
+        None when every feature is within the range the readout was fitted on."""
+        scores = (
+            torch.tensor(list(features), dtype=torch.float32) - self.mean.flatten()
+        ) / self.scale.flatten()
+        far = [
+            f"{name.replace('_', ' ')} {value:.4g} is {abs(float(z)):.1f} spreads from its training mean "
+            f"{float(m):.4g}"
+            for name, value, z, m in zip(
+                self.feature_names, features, scores, self.mean.flatten(), strict=True
+            )
+            if abs(float(z)) > READOUT_RANGE_SD
+        ]
+        return "; ".join(far) or None
 
     def interval(self, features: Sequence[float]) -> tuple[float, float, float]:
         """(slip limit, damage limit, sharpness) for one grasp's features."""

@@ -44,7 +44,7 @@ from vtlog.models.errors import CheckpointError
 from vtlog.models.inference import InferenceModel, inference_model, rounding_is_calibrated
 from vtlog.models.precision import PRECISION_REQUESTS, Precision, choose_precision
 from vtlog.policies.baselines import Baselines
-from vtlog.policies.feature_readout import FeatureReadout
+from vtlog.policies.feature_readout import OUTSIDE_RANGE, FeatureReadout
 from vtlog.policies.tactile import tactile_features
 from vtlog.replay.errors import ReplayError
 from vtlog.replay.rules import (
@@ -350,7 +350,8 @@ class Replayer:
 
     def _tactile(self, features: list[float] | None, blend: Decision) -> tuple[Decision, np.ndarray | None]:
         """The tactile rule's decision and the readout's p(safe); the blend rule's choice where
-        the checkpoint has no readout or the episode no feature."""
+        the checkpoint has no readout, the episode no feature, or the feature lies outside what
+        the readout was fitted on."""
         missing = (
             "no tactile readout in this checkpoint" if self.tactile_readout is None
             else "no GelSight frames in a pinch phase in this episode" if features is None else ""
@@ -361,6 +362,13 @@ class Replayer:
             ), None
         thresholds = np.asarray(self.settings.thresholds, dtype=np.float64)
         safe = self.tactile_readout.safe_probability(features, thresholds)
+        outside = self.tactile_readout.outside_range(features)
+        if outside:  # an extrapolation is no decision a robot should act on
+            return Decision(
+                blend.threshold,
+                "tactile",
+                f"{OUTSIDE_RANGE} ({outside}): the blend rule's choice, {blend.reason}",
+            ), safe
         note = ", ".join(
             f"{name.replace('_', ' ')} {value:.4g}"
             for name, value in zip(self.tactile_readout.feature_names, features, strict=True)

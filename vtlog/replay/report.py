@@ -19,6 +19,7 @@ import numpy as np
 from vtlog.atomic import write_text_atomic
 from vtlog.episode import contract
 from vtlog.policies.baselines import Baselines
+from vtlog.policies.feature_readout import OUTSIDE_RANGE
 from vtlog.policies.scoring import GraspChoice, PairedComparison, PolicyScore, compare_paired, score_policy
 from vtlog.replay.engine import EpisodeReplay, ReplayResult, result_to_json
 from vtlog.replay.rules import RULES, SAFE, blended_safe_probability
@@ -344,6 +345,18 @@ def markdown_report(result: ReplayResult, summary: ReplaySummary) -> str:
             f"| {name} | {row['episodes']} | {_fmt(row['outcome_accuracy'], True)} | {_fmt(row['object_class_accuracy'], True)} "
             f"| {row['decisions_made']} | {_fmt(row['mean_threshold'])} | {_fmt(row['median_latency_ms'])} |"
         )
+    outside = [
+        r.episode_id
+        for r in result.episodes
+        if r.decision_reasons.get("tactile", "").startswith(OUTSIDE_RANGE)
+    ]
+    if outside:  # a real sensor's frames read by a readout fitted on other data: said, not hidden
+        lines += [
+            "",
+            f"The tactile rule took the blend rule's choice on {len(outside)} episode(s) whose GelSight contact "
+            f"lies outside what its readout was fitted on ({', '.join(outside[:8])}{', ...' if len(outside) > 8 else ''}); "
+            "decisions.csv gives each reason.",
+        ]
     if "policies" in summary.overall:
         lines += ["", "## Grasp success against the simulator's truth", "", *policy_table_lines(summary)]
     if "robot_agreement" in summary.overall:
