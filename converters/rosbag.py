@@ -753,9 +753,18 @@ class RosbagConverter:
                 "depth (pass --gelsight-calibration)"
             )
         calibration = Calibration.load(Path(self.gelsight_calibration))
+        scale = f"{calibration.pixel_mm:g} mm/px"
+        height, width = no_contact.shape[:2]
+        if calibration.image_size and calibration.image_size != (width, height):
+            # Max depth is in pixels of these frames; the calibration's mm/px holds at its own size.
+            at_these = calibration.pixel_mm * calibration.image_size[0] / width
+            scale = (
+                f"{scale} at its {calibration.image_size[0]}x{calibration.image_size[1]} presses, "
+                f"{at_these:.4g} mm/px at these {width}x{height} frames"
+            )
         return DepthEstimator(no_contact, calibration), (
             f"calibrated: photometric stereo ({Path(self.gelsight_calibration).name}, ball "
-            f"{calibration.ball_radius_mm:g} mm, {calibration.pixel_mm:g} mm/px)"
+            f"{calibration.ball_radius_mm:g} mm, {scale})"
         )
 
     def convert(self, episode: EpisodeSource, out_path: Path, overwrite: bool = False) -> ConvertedEpisode:

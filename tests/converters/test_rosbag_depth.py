@@ -55,3 +55,10 @@ def test_calibrated_max_depth_per_frame(tmp_path: Path) -> None:
         len(depths) == len(episode.frames("gelsight")) and np.all(np.isfinite(depths)) and np.all(depths >= 0)
     )
     assert episode.info["gelsight_depth"].startswith("calibrated: photometric stereo (sensor.json")
+    # the calibration's presses are another size than these 40x30 frames: its mm/px is scaled
+    height, width = no_contact.shape[:2]
+    scaled = PIXEL_MM * width / 40
+    assert (
+        f"mm/px at its {width}x{height} presses, {scaled:.4g} mm/px at these 40x30 frames"
+        in (episode.info["gelsight_depth"])
+    )

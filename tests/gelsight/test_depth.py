@@ -63,6 +63,7 @@ def test_a_synthetic_sensor_meets_the_targets_held_out(tmp_path: Path) -> None:
     assert (
         np.allclose(loaded.weights, calibration.weights)
         and loaded.contact_fraction == calibration.contact_fraction
+        and loaded.image_size == calibration.image_size == (no_contact.shape[1], no_contact.shape[0])
     )
     flat = DepthEstimator(no_contact, loaded).estimate(no_contact)
     assert (

@@ -105,6 +105,7 @@ class Calibration:
     pixel_mm: float
     ball_radius_mm: float
     frames: int  # presses it was fitted on
+    image_size: tuple[int, int] | None = None  # (W, H) of the presses; pixel_mm holds at this size
 
     def gradients(self, change: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(dz/dx, dz/dy) of every pixel of a working-size colour change (H, W, 3)."""
@@ -134,6 +135,7 @@ class Calibration:
             "pixel_mm": self.pixel_mm,
             "ball_radius_mm": self.ball_radius_mm,
             "frames": self.frames,
+            **({"image_size": list(self.image_size)} if self.image_size else {}),
         }
         write_text_atomic(path, json.dumps(document) + "\n")
 
@@ -174,6 +176,7 @@ class Calibration:
                 float(document["pixel_mm"]),
                 float(document["ball_radius_mm"]),
                 int(document["frames"]),
+                _image_size(document.get("image_size")),
             )
         except (KeyError, TypeError, ValueError, IndexError) as err:
             raise CalibrationError(f"GelSight calibration field missing or wrong: {err}", path=path) from err
@@ -182,6 +185,16 @@ class Calibration:
         if min(calibration.colour_scale) <= 0 or calibration.gradient_limit <= 0:
             raise CalibrationError("colour scale and gradient limit must be positive", path=path)
         return calibration
+
+
+def _image_size(value: Any) -> tuple[int, int] | None:
+    """A calibration file's (W, H) of its presses; None for a file written before it was kept."""
+    if value is None:
+        return None
+    width, height = (int(v) for v in value)
+    if width <= 0 or height <= 0:
+        raise ValueError(f"image_size {value} is not two positive sizes")
+    return width, height
 
 
 @dataclass(frozen=True)
@@ -279,6 +292,7 @@ def fit_calibration(
         pixel_mm,
         ball_radius_mm,
         len(presses),
+        (int(no_contact.shape[1]), int(no_contact.shape[0])),
     )
 
 
