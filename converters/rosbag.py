@@ -28,7 +28,7 @@ import json
 import math
 import statistics
 import struct
-from bisect import bisect_left
+from bisect import bisect_left, bisect_right
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
@@ -83,6 +83,7 @@ from converters.source_report import (
     GAP_FACTOR,
     SourceReport,
     StreamTiming,
+    counted,
     largest_pairing_error_ns,
     stream_timing,
 )
@@ -197,7 +198,7 @@ def _timing_problems(timing: StreamTiming) -> list[str]:
         return problems
     if timing.gaps:
         problems.append(
-            f"{timing.topic}: {_count(timing.gaps, 'gap')} over {GAP_FACTOR:g}x its median interval, "
+            f"{timing.topic}: {counted(timing.gaps, 'gap')} over {GAP_FACTOR:g}x its median interval, "
             f"the largest {timing.largest_gap_ms:.1f} ms"
         )
     if timing.stamps_backwards:
@@ -310,6 +311,7 @@ class _Window:
     problem: str | None
     onset_ns: int | None = None
     inferred: dict[str, str] | None = None
+    ends_with_recording: bool = False  # the gripper still closed, or in contact, at the end
 
 
 @dataclass
@@ -323,7 +325,6 @@ class _Scan:
     gripper_joints: tuple[str, ...] = ()  # whose summed position is the width (grasp_finder)
     gripper_problem: str | None = None  # why no joint could be chosen
     gripper_closing_rises: bool = False  # the joint is an angle that grows as it closes
-    gripper_closing_named: bool = False  # the topic map said which way it closes
     gel_log: list[int] = field(default_factory=list)
     gel_capture: list[int] = field(default_factory=list)
     stamps: dict[str, list[int]] = field(default_factory=dict)  # header stamps (0: none) by topic
@@ -512,7 +513,9 @@ class RosbagConverter:
         if gripper_unused:
             summary += f"; gripper JointState not kept nor used to split: {gripper_unused}"
         contact = scan.contact.signal() if infer_phases else None
-        warnings = _plan_warnings(strategy, windows, scan, contact, roles, bag_start)
+        warnings = _plan_warnings(
+            strategy, windows, scan, contact, roles, bag_start, self.topic_map.gripper_closing is not None
+        )
         if warnings:
             summary += "; " + "; ".join(warnings)
         missing = self.topic_map.missing(set(present))
@@ -1010,7 +1013,6 @@ def _gripper_grasps(
     falling = gripper_spans(scan.joint_width)
     rising = gripper_spans(scan.joint_width, closing_rises=True)
     if closing is not None:
-        scan.gripper_closing_named = True
         return (rising, True) if closing == "rises" else (falling, False)
     if contact is None or not contact.has_contact or not rising:
         return falling, False
@@ -1036,7 +1038,7 @@ def _with_protocol_phases(
     inside the window, else its first frame) and how each boundary was found, the phases' real
     frame counts among them; a grasp too short for a pinch and a slide gets a problem instead.
     `ends_with_recording`: the gripper was still closed, or the sensor in contact, at its end."""
-    inside = [i for i, log_ns in enumerate(scan.gel_log) if window.start_ns <= log_ns <= window.end_ns]
+    inside = _frames_inside(scan.gel_log, window)
     if not inside:
         return window
     onset = contact.onset_within(inside[0], inside[-1])
@@ -1070,18 +1072,20 @@ def _with_protocol_phases(
     inferred = {
         "grasp_start": found_by if found_by != "contact" else "tactile contact onset",
         "grasp_end": end,
-        "pinch": f"{_count(pinch, 'GelSight frame')} from the {pinch_from} (paper protocol"
+        "pinch": f"{counted(pinch, 'GelSight frame')} from the {pinch_from} (paper protocol"
         + (short if pinch < PROTOCOL_FRAMES else "")
         + rate
         + ")",
-        "slide": f"the next {_count(slide, 'GelSight frame')} (paper protocol"
+        "slide": f"the next {counted(slide, 'GelSight frame')} (paper protocol"
         + (short if slide < PROTOCOL_FRAMES else "")
         + rate
         + ")",
     }
     if found_by == "gripper":
         inferred["grasp_start"] = closing
-    return replace(window, onset_ns=scan.gel_capture[first], inferred=inferred)
+    return replace(
+        window, onset_ns=scan.gel_capture[first], inferred=inferred, ends_with_recording=ends_with_recording
+    )
 
 
 def _span(start_ns: int, end_ns: int) -> str:
@@ -1094,15 +1098,19 @@ PAPER_RATE_HZ = 30.0  # the paper's GelSight and camera rate (design/method.md)
 SPARSE_SHARE = 0.5
 
 
+def _frames_inside(log_times: list[int], window: _Window, slack_ns: int = 0) -> range:
+    """Indices of the messages (log times in bag order) inside `window`, from `slack_ns` before
+    its start."""
+    return range(bisect_left(log_times, window.start_ns - slack_ns), bisect_right(log_times, window.end_ns))
+
+
 def _with_frames_checked(bag: Path, window: _Window, roles: dict[str, str], scan: _Scan) -> _Window:
     """`window` with a problem where it holds no GelSight or colour frame (the sensor died, or
     started late): the conversion refuses such a grasp, and inspect says so before."""
     if window.problem:
         return window
     for role in ("gelsight", "camera_color"):
-        times = scan.log_times.get(roles[role], [])
-        low = bisect_left(times, window.start_ns - PHASE_SLACK_NS)
-        if low == len(times) or times[low] > window.end_ns:
+        if not _frames_inside(scan.log_times.get(roles[role], []), window, PHASE_SLACK_NS):
             return replace(
                 window,
                 problem=f"{bag}: grasp at {_span(window.start_ns, window.end_ns)} has no {roles[role]} frames",
@@ -1117,10 +1125,12 @@ def _plan_warnings(
     contact: ContactSignal | None,
     roles: dict[str, str],
     bag_start: int,
+    closing_named: bool = False,
 ) -> list[str]:
-    """What looks wrong in a bag's grasps but converts: the summary and inspect say it."""
+    """What looks wrong in a bag's grasps but converts: the summary and inspect say it
+    (`closing_named`: the topic map says which way the gripper joint closes)."""
     warnings: list[str] = []
-    if scan.gripper_closing_rises and strategy == "gripper" and not scan.gripper_closing_named:
+    if scan.gripper_closing_rises and strategy == "gripper" and not closing_named:
         joint = " + ".join(scan.gripper_joints)
         warnings.append(
             f"{joint} is read as rising as the gripper closes (an angle, as a Robotiq's), from where the "
@@ -1131,23 +1141,23 @@ def _plan_warnings(
     touching = contact.spans() if contact is not None else []
     period = (statistics.median(b - a for a, b in pairwise(gel)) or 1) if len(gel) > 2 else 0
     for index, window in enumerate(windows):
-        inside = [i for i, t in enumerate(gel) if window.start_ns <= t <= window.end_ns]
+        inside = _frames_inside(gel, window)
         spans = contact.spans_within(inside[0], inside[-1]) if contact is not None and inside else []
         if contact is not None and contact.has_contact and inside and not spans:
             hint = " (a label may mark its grasp's start, not its end: try --split gripper or contact)"
             warnings.append(f"grasp {index} shows no tactile contact{hint if strategy == 'label' else ''}")
         if strategy == "gripper" and len(spans) > 1:
             warnings.append(
-                f"grasp {index}: the tactile contact releases and resumes {_count(len(spans) - 1, 'time')} while "
+                f"grasp {index}: the tactile contact releases and resumes {counted(len(spans) - 1, 'time')} while "
                 "the gripper stays closed (two grasps without a full opening? try --split contact)"
             )
-        if window.inferred and window.inferred.get("grasp_end", "").startswith("end of the recording"):
+        if window.ends_with_recording:
             warnings.append(f"grasp {index} ends with the recording")
         if period and inside:
             expected = (window.end_ns - window.start_ns) / period
             if len(inside) < SPARSE_SHARE * expected:
                 warnings.append(
-                    f"grasp {index} has {_count(len(inside), 'GelSight frame')} over "
+                    f"grasp {index} has {counted(len(inside), 'GelSight frame')} over "
                     f"{(window.end_ns - window.start_ns) / 1e9:.2f} s, its stream's rate gives {expected:.0f}"
                 )
     for span in touching if strategy in ("label", "gripper") else []:
@@ -1179,10 +1189,6 @@ def _plan_warnings(
     return warnings
 
 
-def _count(number: int, noun: str) -> str:
-    return f"{number} {noun}{'s' * (number != 1)}"
-
-
 def _bag_summary(
     shown_as: str,
     strategy: str,
@@ -1195,11 +1201,11 @@ def _bag_summary(
 ) -> str:
     """One line: how the bag was split, what was kept, dropped, left outside and inferred."""
     how = f"split by {strategy}" + (" (auto)" if asked == "auto" else "")
-    parts = [f"{shown_as}: {_count(len(windows), 'grasp')} {how}"]
-    parts.append(f"kept {_count(len(roles), 'topic')}")
+    parts = [f"{shown_as}: {counted(len(windows), 'grasp')} {how}"]
+    parts.append(f"kept {counted(len(roles), 'topic')}")
     if dropped:
         names = ", ".join(f"{t} ({n})" for t, (_, n) in sorted(dropped.items()))
-        parts.append(f"dropped {_count(len(dropped), 'topic')} with no role: {names}")
+        parts.append(f"dropped {counted(len(dropped), 'topic')} with no role: {names}")
     outside = {}
     for topic, times in scan.log_times.items():
         count = sum(not any(w.start_ns - PHASE_SLACK_NS <= t <= w.end_ns for w in windows) for t in times)
@@ -1217,7 +1223,7 @@ def _bag_summary(
         backwards = sum(b < a for a, b in pairwise(topic_stamps) if a and b)
         if backwards and topic not in scan.bag_time_topics:
             parts.append(
-                f"{topic}: {_count(backwards, 'frame')} stamped before the one before (kept as recorded)"
+                f"{topic}: {counted(backwards, 'frame')} stamped before the one before (kept as recorded)"
             )
     return "; ".join(parts)
 

@@ -126,13 +126,14 @@ class SourceReport:
         if self.failing and not self.grasps:
             out.append("  conversion would fail (see the problems)")
         elif self.failing:
-            out.append(f"  conversion would refuse {_count(self.failing, 'grasp')} (see the problems)")
+            out.append(f"  conversion would refuse {counted(self.failing, 'grasp')} (see the problems)")
         elif not self.problems:
             out.append("  no problems found")
         return out
 
 
-def _count(number: int, noun: str) -> str:
+def counted(number: int, noun: str) -> str:
+    """'1 grasp', '2 grasps'."""
     return f"{number} {noun}{'s' * (number != 1)}"
 
 
