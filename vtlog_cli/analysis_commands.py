@@ -41,14 +41,19 @@ PRECISION_OPTION = click.option(
 @click.option(
     "--frames-mcap", is_flag=True, help="Also write a copy of the first episode with the noisy frames."
 )
+@click.option(
+    "--clip", is_flag=True,
+    help="Clip the noisy frames to 0..255 (the paper's protocol). Not the default: clipping shifts the mean of "
+    "dark camera frames, a change beyond the noise that overstates the camera's sensitivity.",
+)  # fmt: skip
 @click.option("-o", "--output", "out_dir", required=True, type=click.Path(path_type=Path, file_okay=False))
 @click.option("--force", is_flag=True, help="Replace results already in OUTPUT.")
 @PRECISION_OPTION
 @executor_options
 def noise(
     data: tuple[Path, ...], checkpoint: Path, modality: str, sigmas: str, thresholds: str, repeats: int,
-    seed: int, episodes: tuple[str, ...], frames_mcap: bool, out_dir: Path, force: bool, precision: str,
-    executor: str, ray_address: str | None,
+    seed: int, episodes: tuple[str, ...], frames_mcap: bool, clip: bool, out_dir: Path, force: bool,
+    precision: str, executor: str, ray_address: str | None,
 ) -> None:  # fmt: skip
     """Noise sensitivity: how far Gaussian pixel noise moves the grasp model's logits."""
     from vtlog.analysis.noise import parse_modalities, parse_sigmas, run_noise_analysis
@@ -60,9 +65,12 @@ def noise(
             list(data), checkpoint=checkpoint, out_dir=out_dir, modalities=parse_modalities(modality),
             sigmas=parse_sigmas(sigmas), thresholds=parse_thresholds(thresholds), repeats=repeats, seed=seed,
             episodes=episodes, frames_mcap=frames_mcap, overwrite=force, precision=precision,
-            executor=executor_choice(executor, ray_address),
+            executor=executor_choice(executor, ray_address), clip=clip,
         )  # fmt: skip
-    click.echo(f"{len(result.episodes)} episodes, {repeats} repeats, thresholds {thresholds}")
+    clipping = "clipped to 0..255" if result.clipped else "not clipped"
+    click.echo(
+        f"{len(result.episodes)} episodes, {repeats} repeats, thresholds {thresholds}, noise {clipping}"
+    )
     click.echo(f"precision: {result.precision} ({result.precision_reason})")
     for name in result.modalities:
         for sigma in result.sigmas:
@@ -119,5 +127,12 @@ def attention(
         )
         click.echo(f"{item.episode_id}: {profile}")
         click.echo(f"  {item.outputs['episode']}  {item.outputs['grid']}")
+    for name in ("pinch_tactile", "slide_tactile"):
+        ratio = result.mean_contact_ratio(name)
+        if ratio is not None:
+            click.echo(
+                f"{name}: rollout mass inside the frames' contact {ratio:.2f}x its area share (1.00: no more than "
+                "its area)"
+            )
     for kind, path in result.outputs.items():
         click.echo(f"{kind}: {path}")

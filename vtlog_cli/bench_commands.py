@@ -198,9 +198,15 @@ def bench_decision(
     show_default=True,
     help="Unseen-fruit (kiwi) grasps per seed.",
 )
-@click.option("--epochs", type=click.IntRange(min=1), default=24, show_default=True)
+@click.option("--epochs", type=click.IntRange(min=1), default=40, show_default=True,
+              help="At most this many (the concept recipe stops early on its inner validation grasps).")  # fmt: skip
 @click.option("--preset", type=click.Choice(list(PRESET_NAMES)), default="tiny", show_default=True)
+@click.option("--model", "family", type=click.Choice(["vivit", "timesformer", "cnn_lstm"]), default="vivit",
+              show_default=True)  # fmt: skip
 @click.option("--head", type=click.Choice(list(HEADS)), default=HEADS[0], show_default=True)
+@click.option("--split", type=click.Choice(["held-out", "leave-one-out"]), default="held-out", show_default=True,
+              help="held-out: a quarter of the seen grasps is scored beside the unseen fruit; leave-one-out: "
+              "every seen grasp trains and the unseen fruit alone is scored (the paper's kiwi experiment).")  # fmt: skip
 @click.option("--object-loss", type=click.FloatRange(min=0), default=None,
               help="Weight of the auxiliary object-class loss in training [vtlog train's default].")  # fmt: skip
 @click.option("--threads", type=click.IntRange(min=1), default=None,
@@ -210,8 +216,8 @@ def bench_decision(
     help="Keep every seed's data, model and learn.json here [a temporary folder, removed].",
 )  # fmt: skip
 def bench_learn(
-    seeds: str, episodes: int, unseen: int, epochs: int, preset: str, head: str, object_loss: float | None,
-    threads: int | None, out_dir: Path | None,
+    seeds: str, episodes: int, unseen: int, epochs: int, preset: str, family: str, head: str, split: str,
+    object_loss: float | None, threads: int | None, out_dir: Path | None,
 ) -> None:  # fmt: skip
     """The learned decision against a fixed threshold and a per-class table learned from the
     same training labels, a readout of the simulator's true parameters, and the hindsight
@@ -229,9 +235,11 @@ def bench_learn(
         raise click.BadParameter(
             f"{seeds!r}: use comma-separated integers, e.g. 0,1,2", param_hint="--seeds"
         ) from err
+    concept = head == "concept"  # the other heads keep the settings they were measured with before
     settings = LearnSettings(
         episodes=episodes, unseen_episodes=unseen, epochs=epochs, preset=preset, head=head,
-        object_loss=object_loss, threads=threads,
+        object_loss=object_loss, threads=threads, family=family, split=split,
+        lr=1e-3 if concept else 3e-3, batch_size=8 if concept else 4,
     )  # fmt: skip
     with tempfile.TemporaryDirectory(prefix="vtlog-bench-learn-") as scratch:
         root = out_dir or Path(scratch)

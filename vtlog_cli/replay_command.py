@@ -8,7 +8,7 @@ import click
 
 from vtlog.episode.contract import DEFAULT_THRESHOLDS
 from vtlog.errors import VtlogError
-from vtlog.replay.rules import DEFAULT_MARGIN, DEFAULT_RULE, LEARNED_MARGIN, RULES
+from vtlog.replay.rules import DEFAULT_MARGIN, DEFAULT_RULE, LEARNED_MARGIN, RULE_REQUESTS
 from vtlog_cli.errors import CommandFailed, echo_warnings
 from vtlog_cli.executor_options import executor_choice, executor_options
 
@@ -41,10 +41,11 @@ from vtlog_cli.executor_options import executor_choice, executor_options
 )
 @click.option(
     "--rule",
-    type=click.Choice(RULES),
+    type=click.Choice(RULE_REQUESTS),
     default=DEFAULT_RULE,
     show_default=True,
-    help="Decision rule written to /replay/decision (the report compares them all).",
+    help="Decision rule written to /replay/decision (the report compares them all); auto: the network's "
+    "interval for a checkpoint whose network reads touch (the concept head), the tactile rule for others.",
 )
 @click.option(
     "--margin",

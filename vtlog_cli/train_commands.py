@@ -24,19 +24,41 @@ from vtlog_cli.executor_options import executor_choice, executor_options
 )
 @click.option(
     "--head", type=click.Choice(list(HEADS)), default=None,
-    help="Grasp-outcome head: interval (a per-grasp safe interval, the default) or paper (the paper's MLP).",
+    help="Grasp-outcome head: concept (the safe interval read from the touch the network's contact head sees "
+    "and the class its object head sees; the default where the model reads the GelSight), interval (a "
+    "per-grasp safe interval from the fused embedding) or paper (the paper's MLP).",
 )  # fmt: skip
 @click.option(
     "--object-loss", type=click.FloatRange(min=0), default=None,
     help="Grasp task: weight of an auxiliary object-class loss on the fused embedding "
-    "[1.0 with the interval head, 0 with the paper head].",
+    "[1.0 with the concept and interval heads, 0 with the paper head].",
 )  # fmt: skip
+@click.option(
+    "--contact-loss", type=click.FloatRange(min=0), default=None,
+    help="Concept head: weight of the contact head's loss (per-patch contact from the frames' own masks) [1.0].",
+)  # fmt: skip
+@click.option(
+    "--weight-decay", type=click.FloatRange(min=0, max=10, max_open=True), default=None,
+    help="AdamW weight decay [0.05 with the concept head; none (Adam) with the others].",
+)  # fmt: skip
+@click.option(
+    "--patience", type=click.IntRange(min=1), default=None,
+    help="Stop after this many epochs without a better validation score [8 with the concept head; "
+    "the others run every epoch].",
+)  # fmt: skip
+@click.option(
+    "--no-augment",
+    is_flag=True,
+    help="Concept head: train on the frames as recorded (no tactile gain/offset, no one-frame jitter).",
+)
 @click.option("--split", default=None, help="holdout:CLASS, random:K or ratio:A:B[:C] [ratio:8:1:1].")
 @click.option(
     "--init-from", type=click.Path(path_type=Path), default=None, help="Start from this checkpoint."
 )
 @click.option("--freeze-encoders", is_flag=True, help="Train only the heads.")
-@click.option("--epochs", type=int, default=10, show_default=True)
+@click.option("--epochs", type=click.IntRange(min=1), default=None,
+              help="Epochs at most [40 with the concept head, which stops early on its validation grasps; "
+              "10 with the others].")  # fmt: skip
 @click.option("--batch-size", type=int, default=None, help="[4 grasp, 6 slip, 16 fruit]")
 @click.option(
     "--lr", type=float, default=None, help="Adam learning rate [5e-5 paper presets, 1e-3 small/tiny]."
@@ -75,10 +97,14 @@ def train_command(
     modality: str | None,
     head: str | None,
     object_loss: float | None,
+    contact_loss: float | None,
+    weight_decay: float | None,
+    patience: int | None,
+    no_augment: bool,
     split: str | None,
     init_from: Path | None,
     freeze_encoders: bool,
-    epochs: int,
+    epochs: int | None,
     batch_size: int | None,
     lr: float | None,
     seed: int,
@@ -94,7 +120,9 @@ def train_command(
     ray_address: str | None,
 ) -> None:
     """Train a grasp-outcome, slip-detection or fruit-class model on the episodes in --data."""
-    from vtlog.training.train import TrainConfig, train
+    from dataclasses import replace
+
+    from vtlog.training.train import CONCEPT_EPOCHS, DEFAULT_EPOCHS, TrainConfig, planned_spec, train
 
     choice = executor_choice(executor, ray_address)
     if gpus_per_worker > 0 and not choice.is_ray:
@@ -111,10 +139,14 @@ def train_command(
         modality=modality,
         head=head,
         object_loss=object_loss,
+        contact_loss=contact_loss,
+        weight_decay=weight_decay,
+        patience=patience,
+        augment=not no_augment,
         split=split,
         init_from=init_from,
         freeze_encoders=freeze_encoders,
-        epochs=epochs,
+        epochs=epochs or DEFAULT_EPOCHS,
         batch_size=batch_size,
         lr=lr,
         seed=seed,
@@ -129,9 +161,14 @@ def train_command(
         ray_workers=ray_workers,
         gpus_per_worker=gpus_per_worker,
     )
+    if epochs is None and task == "grasp" and planned_spec(config).head == "concept":
+        config = replace(config, epochs=CONCEPT_EPOCHS)
     result = train(config, echo=click.echo)
     for split_result in result.splits:
-        click.echo(f"best: {split_result.best} (epoch {split_result.best_epoch}); last: {split_result.last}")
+        stopped = f", stopped after epoch {len(split_result.history)}" if split_result.stopped_early else ""
+        click.echo(
+            f"best: {split_result.best} (epoch {split_result.best_epoch}{stopped}); last: {split_result.last}"
+        )
 
 
 @click.command("eval")

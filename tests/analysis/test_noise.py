@@ -1,4 +1,4 @@
-"""`vtlog noise`: the paper's protocol, seeded, clipped, growing with sigma, files written."""
+"""`vtlog noise`: the paper's protocol, seeded, unclipped unless asked, growing with sigma, files written."""
 
 from __future__ import annotations
 
@@ -19,13 +19,17 @@ from vtlog_cli.main import cli
 THRESHOLDS = np.array([4.0, 8.0, 12.0])
 
 
-def test_noise_is_clipped_to_pixel_range_and_zero_sigma_is_identity() -> None:
+def test_noise_is_clipped_to_pixel_range_only_when_asked_and_zero_sigma_is_identity() -> None:
     frames = np.array([[0, 5, 128, 250, 255]] * 400, dtype=np.uint8)
-    noisy = add_gaussian_noise(frames, 100.0, np.random.default_rng(0))
+    noisy = add_gaussian_noise(frames, 100.0, np.random.default_rng(0), clip=True)
     assert noisy.dtype == np.float32 and noisy.min() == 0.0 and noisy.max() == 255.0
     assert np.all((noisy >= 0) & (noisy <= 255))
     assert np.mean(noisy[:, 2] != 128) > 0  # the mid value is perturbed, not just clipped
     np.testing.assert_array_equal(add_gaussian_noise(frames, 0.0, np.random.default_rng(0)), frames)
+    # Unclipped (the default), the noise keeps its zero mean on a dark pixel; clipped, it brightens it.
+    dark = np.zeros((20000,), np.uint8)
+    assert abs(float(add_gaussian_noise(dark, 50.0, np.random.default_rng(1)).mean())) < 1.5
+    assert float(add_gaussian_noise(dark, 50.0, np.random.default_rng(1), clip=True).mean()) > 15.0
 
 
 @pytest.fixture(scope="module")

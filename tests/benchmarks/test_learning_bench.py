@@ -60,7 +60,7 @@ def test_bench_learn_scores_every_policy_per_seed(tmp_path: Path) -> None:
     assert result.exit_code == 0, result.output
     document = json.loads((out / "learn.json").read_text())
     (run,) = document["runs"]
-    assert run["seed"] == 3 and document["settings"]["head"] == "interval"
+    assert run["seed"] == 3 and document["settings"]["head"] == "concept" and run["rule"] == "interval"
     for group, grasps in (("held_out_seen", None), ("unseen", 2)):
         policies = run["groups"][group]
         assert set(policies) == set(SHOWN), group
@@ -70,14 +70,15 @@ def test_bench_learn_scores_every_policy_per_seed(tmp_path: Path) -> None:
             assert f"{100 * p['success']:.1f}%" in result.output
         # The default rule against each baseline grasp by grasp; one seed pooled is that seed's counts.
         paired = run["paired"][group]["against"]
-        for baseline in ("fixed", "per_class"):
+        for baseline in ("tactile", "fixed", "per_class"):
             c = paired[baseline]
             assert (
-                c["only_first"] - c["only_second"] == policies["tactile"]["safe"] - policies[baseline]["safe"]
+                c["only_first"] - c["only_second"] == policies["interval"]["safe"] - policies[baseline]["safe"]
             )
             assert (
-                f"{baseline} {c['only_first']}:{c['only_second']} (p = {c['p_value']:.3f})" in result.output
+                f"{baseline} {c['only_first']}:{c['only_second']} (p = {c['p_value']:.3g})" in result.output
             )
+        assert "outcome acc. network" in result.output
     assert "pooled over the seeds" in result.output
     assert (
         "truth_readout" in result.output and "visible_readout" in result.output and "seed 3" in result.output

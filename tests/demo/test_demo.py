@@ -72,10 +72,13 @@ def test_report_figures_come_from_this_run_and_beat_chance(demo_dir: Path) -> No
             assert f"| {100 * p['success']:.1f}% |" in report, (group, name)  # every figure is in the report
         # The decision the demo writes against each baseline, grasp by grasp, in the report.
         paired = figures["paired"][group]
-        assert paired["rule"] == "tactile" and set(paired["against"]) == {"fixed", "per_class"}
+        # The demo's model reads touch (the concept head): replay decides with its interval rule and
+        # sets it against the tactile rule and both baselines.
+        assert paired["rule"] == "interval" and set(paired["against"]) == {"tactile", "fixed", "per_class"}
         for baseline, c in paired["against"].items():
             assert (
-                c["only_first"] - c["only_second"] == policies["tactile"]["safe"] - policies[baseline]["safe"]
+                c["only_first"] - c["only_second"]
+                == policies["interval"]["safe"] - policies[baseline]["safe"]
             )
             assert 0 < c["p_value"] <= 1
             assert f"| {c['only_first']} | {c['only_second']} | {c['p_value']:.2f} |" in report

@@ -172,3 +172,25 @@ def test_saving_the_same_model_twice_gives_the_same_bytes(tmp_path: Path) -> Non
         weights, config = save_checkpoint(model, None, tmp_path / f"copy{index}")
         digests.add((weights.read_bytes(), config.read_bytes()))
     assert len(digests) == 1
+
+
+def test_a_checkpoint_is_found_from_its_run_folder_its_weights_file_or_its_config(tmp_path: Path) -> None:
+    """`--checkpoint RUN/best/model.safetensors` (and RUN, RUN/last, config.json) finds the
+    checkpoint: the config sits beside the weights as config.json, not as model.json."""
+    from vtlog.models.checkpoint import readable_checkpoint
+
+    model = build_grasp_model("vivit", "tiny")
+    for part in ("best", "last"):
+        save_checkpoint(model, None, tmp_path / "run" / part)
+    for given, found in (
+        (tmp_path / "run", tmp_path / "run" / "best"),
+        (tmp_path / "run" / "last", tmp_path / "run" / "last"),
+        (tmp_path / "run" / "best" / "model.safetensors", tmp_path / "run" / "best"),
+        (tmp_path / "run" / "last" / "config.json", tmp_path / "run" / "last"),
+    ):
+        assert readable_checkpoint(given) == found
+        _, config = load_checkpoint(given)
+        assert config.spec == model.spec
+    from vtlog.models import read_checkpoint_config
+
+    assert read_checkpoint_config(tmp_path / "run" / "best" / "model.safetensors").spec == model.spec

@@ -83,13 +83,14 @@ def test_every_policy_side_by_side_and_declining_counts_as_a_grasp_not_made(tmp_
         "success over all grasps: tactile rule 100.0%, blend rule 75.0%, interval rule 75.0% (1 declined)"
         in policy_summary_line(policies)
     )
-    # The run's rule against each baseline on the same grasps: the table was safe on the grasp the
-    # interval rule declined, and on no grasp was only the interval rule safe.
+    # The run's rule against each baseline on the same grasps (the tactile rule too, where another
+    # rule decided): the table was safe on the grasp the interval rule declined, and on no grasp
+    # was only the interval rule safe.
     paired = summary.overall["paired"]
-    assert paired["rule"] == "interval" and set(paired["against"]) == {"fixed", "per_class"}
+    assert paired["rule"] == "interval" and set(paired["against"]) == {"tactile", "fixed", "per_class"}
     table = paired["against"]["per_class"]
     assert (table["grasps"], table["only_first"], table["only_second"], table["p_value"]) == (4, 0, 1, 1.0)
-    for c, baseline in ((paired["against"][b], b) for b in ("fixed", "per_class")):
+    for c, baseline in ((paired["against"][b], b) for b in ("tactile", "fixed", "per_class")):
         assert c["only_first"] - c["only_second"] == interval["safe"] - policies[baseline]["safe"]
     assert f"| {POLICIES['per_class']} | 0 | 1 | 1.00 |" in report and "exact sign test" in report
     rows = (tmp_path / "out" / "decisions.csv").read_text().splitlines()
@@ -111,7 +112,8 @@ def test_a_checkpoint_without_baselines_is_scored_on_the_learned_rules_and_the_c
         "hindsight_per_class",
     }
     assert summary.overall["policies"]["hindsight_per_class"]["success"] == 1.0
-    assert "paired" not in summary.overall  # no baselines to set the rule against
+    # No learned baselines to set the rule against: only the tactile rule, which the checkpoint has.
+    assert set(summary.overall["paired"]["against"]) == {"tactile"}
 
 
 def test_a_report_from_before_the_blend_rule_is_scored_on_the_rules_it_has(tmp_path: Path) -> None:

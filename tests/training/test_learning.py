@@ -92,8 +92,13 @@ def test_beats_chance_on_held_out_episodes(
     assert scored.accuracy >= 5 / 9  # chance is 1/3; measured: see docs/experiments.md
 
 
-def test_fruit_head_trains_on_frozen_encoders(sim_data: dict[str, Path], vivit_run: TrainResult) -> None:
-    grasp_ckpt = vivit_run.splits[0].best
+def test_fruit_head_trains_on_frozen_encoders(sim_data: dict[str, Path]) -> None:
+    """The paper's fruit classifier: an object head trained on the frozen fused embedding of a grasp
+    model. Here of a concept model, whose encoders learned the object's class: a paper-head model
+    trained on 24 grasps barely encodes it (its fruit head scored 3 of 9 held out, chance, once
+    `ratio:3:1` stopped validating on the test grasps; 8 of 9 when best/ was chosen on them)."""
+    concept_run = grasp_run(sim_data, "vivit", "vivit_concept", epochs=10, lr=2e-3, split="ratio:3:1", head="concept")
+    grasp_ckpt = concept_run.splits[0].best
     result = train(
         TrainConfig(
             task="fruit",
@@ -122,11 +127,12 @@ def test_fruit_head_trains_on_frozen_encoders(sim_data: dict[str, Path], vivit_r
     assert any(k.startswith("object_head.") for k in after)
     assert result.splits[0].history[-1].train_loss < first.train_loss
     assert result.splits[0].test is not None
-    print(f"fruit head held-out accuracy {result.splits[0].test.accuracy:.3f}")
-    # The head trains on standardised embeddings (folded into its first layer when saved):
-    # measured 8/9 held out (22% before standardising, the raw embedding varying by 0.4%).
-    # Chance is 1/3.
-    assert result.splits[0].test.accuracy >= 6 / 9
+    # Scored after its 40 epochs: `best` is chosen on 3 validation grasps of the training part
+    # (ratio:3:1 no longer validates on the 9 test grasps), too few to choose by.
+    last = evaluate_checkpoint(result.splits[0].last, sim_data["fruit"], cache_dir=sim_data["cache"])
+    print(f"fruit head held-out accuracy {last.accuracy:.3f} (best/: {result.splits[0].test.accuracy:.3f})")
+    # The head trains on standardised embeddings (folded into its first layer when saved). Chance is 1/3.
+    assert last.accuracy >= 6 / 9
 
 
 def _majority_rate(result: TrainResult) -> float:

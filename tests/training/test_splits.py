@@ -51,12 +51,12 @@ def test_holdout_tests_on_the_class_and_validates_on_seen_ones() -> None:
     assert split.val and not set(split.val) & set(split.train)
 
 
-def test_ratio_split_is_seven_to_one() -> None:
+def test_ratio_split_is_seven_to_one_with_its_validation_from_the_training_part() -> None:
     data = records(64, 1)
     (split,) = make_splits(data, "ratio:7:1")
-    assert (len(split.train), len(split.test)) == (56, 8)
-    assert split.val == split.test
-    assert not {r.path for r in split.train} & {r.path for r in split.test}
+    assert (len(split.train), len(split.val), len(split.test)) == (49, 7, 8)
+    parts = [{r.path for r in part} for part in (split.train, split.val, split.test)]
+    assert not parts[0] & parts[1] and not parts[0] & parts[2] and not parts[1] & parts[2]
 
 
 @pytest.mark.parametrize("text", ["bogus", "random:x", "random:0", "ratio:1", "holdout:", "ratio:0:1"])

@@ -66,7 +66,8 @@ def _expected(out: Path, rule: str) -> dict[str, list[float | None]]:
 
 def test_report_json_gives_the_chosen_thresholds_per_class(replay_out: Path) -> None:
     chosen = load_chosen_thresholds(replay_out)
-    assert chosen.rule == DEFAULT_RULE == "tactile" and chosen.model == "vivit"  # the rule the run wrote
+    # The rule the run wrote: `auto` is the tactile rule for this model (no concept head).
+    assert DEFAULT_RULE == "auto" and chosen.rule == "tactile" and chosen.model == "vivit"
     assert chosen.candidates == CANDIDATES.tolist()
     assert {k: sorted(v, key=str) for k, v in chosen.by_class.items()} == {
         k: sorted(v, key=str) for k, v in _expected(replay_out, "tactile").items()

@@ -18,6 +18,10 @@ head-averaged spatial and temporal transitions (equal weight per branch, as each
 the heads), and the relevance starts from the mean over all output tokens (the embedding is
 their mean).
 
+A model with the concept head decides from its tactile encoder's contact head, which reads every
+output token on its own: there the rollout of a tactile sequence starts from the output tokens
+weighted by their predicted contact (their share of the touch the decision reads), not evenly.
+
 The relevance of the patches of a sequence, (T, N), gives a spatial map per frame (the
 frame's patch relevances, normalised to sum 1 in that frame) and a temporal profile (the
 relevance per frame, normalised to sum 1 over the frames). The CLS column (TimeSformer) is
@@ -44,7 +48,15 @@ from vtlog.episode import Episode, EpisodeWriter, contract, find_episode_files, 
 from vtlog.episode.finder import EpisodeFile
 from vtlog.errors import VtlogError
 from vtlog.executors.choice import LOCAL, ExecutorChoice
-from vtlog.inputs.model_inputs import SEQUENCE_NAMES, GraspInputs, inputs_for_model, modality_of, sensor_topic
+from vtlog.gelsight.depth import uncalibrated_contact
+from vtlog.inputs.model_inputs import (
+    SEQUENCE_NAMES,
+    GraspInputs,
+    inputs_for_model,
+    modality_of,
+    reference_frame,
+    sensor_topic,
+)
 from vtlog.models import BlockAttention, GraspOutcomeModel, InputGeometry
 from vtlog.models.checkpoint import CheckpointConfig, load_grasp_model
 from vtlog.models.errors import CheckpointError
@@ -74,6 +86,9 @@ class EpisodeAttention:
     episode_id: str
     sequences: dict[str, SequenceRollout]
     outputs: dict[str, str] = field(default_factory=dict)
+    contact_ratios: dict[str, float | None] = field(default_factory=dict)
+    """Per tactile sequence, `contact_mass_ratio` against the frames' own contact masks (the
+    uncalibrated mask against the no-contact frame); None where no selected frame is in contact."""
 
 
 @dataclass
@@ -87,6 +102,12 @@ class AttentionResult:
     precision: str = "fp32"
     precision_reason: str = ""
     """Why `precision` (what --precision auto resolved to, or as asked)."""
+
+    def mean_contact_ratio(self, sequence: str) -> float | None:
+        """`contact_mass_ratio` of a tactile sequence, averaged over the episodes that have one."""
+        values = [e.contact_ratios.get(sequence) for e in self.episodes]
+        found = [v for v in values if v is not None]
+        return float(np.mean(found)) if found else None
 
 
 # -- rollout -----------------------------------------------------------------------------------
@@ -123,13 +144,14 @@ def timesformer_rollout(blocks: Sequence[BlockAttention]) -> Tensor:
     return _normalised(r_patch)
 
 
-def vivit_rollout(blocks: Sequence[BlockAttention]) -> Tensor:
-    """Patch relevance (B, T, N), summing to 1, of the mean output token through factorised blocks:
-    per block I/2 + (spatial + temporal)/4 (parallel branches, one residual)."""
+def vivit_rollout(blocks: Sequence[BlockAttention], start: Tensor | None = None) -> Tensor:
+    """Patch relevance (B, T, N), summing to 1, of the mean output token (or of the output tokens
+    weighted by `start`, (B, T, N)) through factorised blocks: per block I/2 + (spatial +
+    temporal)/4 (parallel branches, one residual)."""
     if not blocks:
         raise VtlogError("rollout needs at least one attention block")
     b, t, _, n, _ = blocks[0].spatial.shape
-    relevance = torch.full((b, t, n), 1.0 / (t * n))
+    relevance = torch.full((b, t, n), 1.0 / (t * n)) if start is None else _normalised(start.float())
     for block in reversed(blocks):
         spatial = block.spatial.float().mean(dim=2)  # (B, T, N, N)
         temporal = block.temporal.float().mean(dim=2)  # (B, N, T, T)
@@ -144,12 +166,13 @@ def _normalised(relevance: Tensor) -> Tensor:
     return relevance / total.clamp_min(torch.finfo(relevance.dtype).tiny)
 
 
-def rollout(family: str, blocks: Sequence[BlockAttention]) -> Tensor:
-    """Patch relevance (B, T, N) for a model family; VtlogError for models without attention."""
+def rollout(family: str, blocks: Sequence[BlockAttention], start: Tensor | None = None) -> Tensor:
+    """Patch relevance (B, T, N) for a model family; VtlogError for models without attention.
+    `start`: the output tokens' weights (ViViT only; TimeSformer's output is its CLS token)."""
     if family == "timesformer":
         return timesformer_rollout(blocks)
     if family == "vivit":
-        return vivit_rollout(blocks)
+        return vivit_rollout(blocks, start)
     raise VtlogError(
         f"attention rollout needs a transformer ({' or '.join(ROLLOUT_FAMILIES)}); "
         f"a {family} model has no attention weights to roll out"
@@ -178,10 +201,15 @@ def pixel_attention(spatial_map: np.ndarray, image_size: tuple[int, int]) -> np.
 
 
 def episode_rollout(
-    model: GraspOutcomeModel, episode: Episode, inputs: GraspInputs | None = None
+    model: GraspOutcomeModel,
+    episode: Episode,
+    inputs: GraspInputs | None = None,
+    *,
+    contact_start: bool = True,
 ) -> dict[str, SequenceRollout]:
     """The rollout of every sequence the model reads, for one episode (`inputs`: the episode's
-    model inputs where the caller has read them already)."""
+    model inputs where the caller has read them already). `contact_start` False rolls a concept
+    ViViT's tactile sequences out from the mean output token too (module docstring)."""
     family = model.spec.family
     if family not in ROLLOUT_FAMILIES:
         rollout(family, [])  # raises the clear error
@@ -195,16 +223,71 @@ def episode_rollout(
             tensors["slide_visual"],
             tensors["slide_tactile"],
         )
+    starts = contact_starts(model, tensors) if contact_start else {}
     result: dict[str, SequenceRollout] = {}
     for name in SEQUENCE_NAMES:
         if name not in attention:
             continue
         geometry = model.spec.visual if name.endswith("visual") else model.spec.tactile
-        relevance = rollout(family, attention[name])[0].double().cpu().numpy()
+        relevance = rollout(family, attention[name], starts.get(name))[0].double().cpu().numpy()
         spatial, temporal = split_relevance(relevance, geometry)
         sequence = inputs.sequences[name]
         result[name] = SequenceRollout(name, spatial, temporal, sequence.frame_indices, sequence.capture_ns)
     return result
+
+
+def contact_starts(model: GraspOutcomeModel, tensors: dict[str, Tensor | None]) -> dict[str, Tensor]:
+    """Per tactile sequence of a concept ViViT, its output tokens' predicted contact (B, T, N): the
+    rollout's starting weights (module docstring); empty for every other model."""
+    encoder = model.tactile_encoder
+    if not is_concept_head(model) or model.spec.family != "vivit" or encoder is None:
+        return {}
+    starts: dict[str, Tensor] = {}
+    with torch.inference_mode():
+        for name in ("pinch_tactile", "slide_tactile"):
+            frames = tensors.get(name)
+            if frames is None:
+                continue
+            probability = torch.sigmoid(model.contact_logits(encoder.encode_tokens(frames)[1]))
+            starts[name] = probability.flatten(2)  # (B, T, gh * gw), row-major as the tokens
+    return starts
+
+
+def frame_contact_ratios(
+    episode: Episode, inputs: GraspInputs, rollouts: dict[str, SequenceRollout], size: tuple[int, int]
+) -> dict[str, float | None]:
+    """`contact_mass_ratio` of each tactile rollout against its frames' own contact masks."""
+    tactile = [name for name in rollouts if modality_of(name) == "tactile"]
+    if not tactile:
+        return {}
+    try:
+        reference = inputs.reference if inputs.reference is not None else reference_frame(episode, size)
+    except VtlogError:
+        return {}
+    ratios: dict[str, float | None] = {}
+    for name in tactile:
+        masks = np.stack(
+            [uncalibrated_contact(reference, frame).contact for frame in inputs.sequences[name].frames]
+        )
+        ratios[name] = contact_mass_ratio(rollouts[name].spatial, masks, size)
+    return ratios
+
+
+def is_concept_head(model: GraspOutcomeModel) -> bool:
+    """Whether the model decides from its contact head (vtlog.models.heads.ConceptOutcomeHead)."""
+    return model.spec.head == "concept"
+
+
+def contact_mass_ratio(spatial: np.ndarray, masks: np.ndarray, image_size: tuple[int, int]) -> float | None:
+    """How much more rollout mass lies inside the contact than its share of the frame: the mean over
+    the frames in contact of the mass inside the mask, over the mean share of the frame the mask
+    covers (1.0: no more than its area; uniform attention gives 1.0). Maps (T, gh, gw) summing to 1
+    per frame, masks (T, H, W); None when no frame is in contact."""
+    touched = [k for k in range(len(masks)) if masks[k].any()]
+    if not touched:
+        return None
+    masses = [float(pixel_attention(spatial[k], image_size)[masks[k]].sum()) for k in touched]
+    return float(np.mean(masses) / np.mean([masks[k].mean() for k in touched]))
 
 
 # -- pictures ----------------------------------------------------------------------------------
@@ -373,6 +456,9 @@ class AttentionWorker:
             rollouts = episode_rollout(self.model, episode, inputs)
         frames = inputs.frames
         item = EpisodeAttention(str(path), episode.episode_id, rollouts)
+        item.contact_ratios = frame_contact_ratios(
+            episode, inputs, rollouts, self.model.spec.tactile.image_size
+        )
         target = write_overlay_episode(path, self.out_dir / "episodes" / relative, frames, rollouts,
                                        overwrite=self.overwrite)  # fmt: skip
         grid = self.out_dir / "grids" / relative.with_suffix(".png")

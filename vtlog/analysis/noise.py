@@ -1,7 +1,13 @@
 """Noise sensitivity of a grasp model (the paper's protocol, Han et al. section on noise).
 
 Gaussian noise of standard deviation sigma, in 0..255 pixel units, is added to every frame
-of the visual or the tactile sequences (pinch and slide), clipped to 0..255. Per episode,
+of the visual or the tactile sequences (pinch and slide). It is not clipped to 0..255 unless
+asked (`clip`, the paper's protocol): clipping takes the lower half of the noise away wherever a
+frame is dark, so it moves the mean of a camera frame of a dark backdrop by up to 0.4 sigma, a
+change of the picture on top of the noise, while the grey gel barely clips; the clipped figures
+then overstate the camera's sensitivity against the touch's. A model that reads touch as the
+change from the no-contact frame reads the noisy frames against that frame as recorded, so each
+modality's input carries noise of the same sigma. Per episode,
 modality, sigma and candidate threshold, the model scores `repeats` noisy copies; the
 difference is the mean over the three logits of |mean noisy logit - clean logit|, and its
 share is that difference divided by the mean |clean logit|. Results are averaged per object
@@ -30,7 +36,14 @@ from vtlog.atomic import save_figure_atomic, write_text_atomic
 from vtlog.episode import Episode, EpisodeWriter, contract, find_episode_files, select_episodes
 from vtlog.errors import VtlogError
 from vtlog.executors.choice import LOCAL, ExecutorChoice
-from vtlog.inputs.model_inputs import GraspInputs, inputs_for_model, model_modalities, sensor_topic
+from vtlog.inputs.model_inputs import (
+    GraspInputs,
+    inputs_for_model,
+    modality_of,
+    model_modalities,
+    sensor_topic,
+    sequence_tensor,
+)
 from vtlog.models import GraspOutcomeModel
 from vtlog.models.checkpoint import load_grasp_model
 from vtlog.models.precision import PrecisionChoice, autocast_for, choose_precision
@@ -73,6 +86,8 @@ class NoiseResult:
     precision: str = "fp32"
     precision_reason: str = ""
     """Why `precision` (what --precision auto resolved to, or as asked)."""
+    clipped: bool = False
+    """Whether the noisy frames were clipped to 0..255 (the paper's protocol)."""
 
     def row(self, modality: str, sigma: float, threshold: float, object_class: str = ALL_CLASSES) -> NoiseRow:
         """The row of one cell; KeyError if the run has no such cell."""
@@ -119,12 +134,15 @@ def parse_sigmas(text: str) -> list[float]:
     return values
 
 
-def add_gaussian_noise(frames: np.ndarray, sigma: float, rng: np.random.Generator) -> np.ndarray:
-    """Frames (any shape, 0..255) plus N(0, sigma^2) per pixel, clipped to 0..255, as float32."""
+def add_gaussian_noise(
+    frames: np.ndarray, sigma: float, rng: np.random.Generator, clip: bool = False
+) -> np.ndarray:
+    """Frames (any shape, 0..255) plus N(0, sigma^2) per pixel as float32; with `clip`, clipped to
+    0..255 as an image would be (the paper's protocol; see the module docstring)."""
     noisy = frames.astype(np.float32) + rng.standard_normal(frames.shape, dtype=np.float32) * np.float32(
         sigma
     )
-    return np.clip(noisy, 0.0, 255.0, out=noisy)
+    return np.clip(noisy, 0.0, 255.0, out=noisy) if clip else noisy
 
 
 def noise_rng(seed: int, episode_index: int, modality: str, sigma: float) -> np.random.Generator:
@@ -132,14 +150,18 @@ def noise_rng(seed: int, episode_index: int, modality: str, sigma: float) -> np.
     return np.random.default_rng([seed, episode_index, NOISE_MODALITIES.index(modality), round(sigma * 1000)])
 
 
-def _model_tensor(frames: np.ndarray) -> torch.Tensor:
-    # (R, T, H, W, 3) -> (R, T, 3, H, W) float32, the models' raw-pixel input.
-    return torch.from_numpy(np.ascontiguousarray(frames.transpose(0, 1, 4, 2, 3), dtype=np.float32))
-
-
-def _logits(model: GraspOutcomeModel, frames: dict[str, np.ndarray], candidates: torch.Tensor) -> np.ndarray:
-    """Frames (R, T, H, W, 3) per used sequence -> logits (R, K, 3): one embed, one head call."""
-    tensors = {name: _model_tensor(array) for name, array in frames.items()}
+def _logits(
+    model: GraspOutcomeModel,
+    frames: dict[str, np.ndarray],
+    candidates: torch.Tensor,
+    reference: np.ndarray | None = None,
+) -> np.ndarray:
+    """Frames (R, T, H, W, 3) per used sequence -> logits (R, K, 3): one embed, one head call
+    (`reference`: the no-contact frame (H, W, 3) of a model that reads the tactile change)."""
+    tensors = {
+        name: sequence_tensor(array, modality_of(name), model.spec.inputs, reference)
+        for name, array in frames.items()
+    }
     with torch.inference_mode():
         fused = model.embed(
             tensors.get("pinch_visual"), tensors.get("pinch_tactile"),
@@ -152,7 +174,9 @@ def _logits(model: GraspOutcomeModel, frames: dict[str, np.ndarray], candidates:
 def clean_logits(model: GraspOutcomeModel, inputs: GraspInputs, candidates: np.ndarray) -> np.ndarray:
     """The logits (K, 3) of the episode's frames without noise, one per candidate threshold."""
     frames = {name: array[None] for name, array in inputs.frames.items()}
-    logits: np.ndarray = _logits(model, frames, torch.tensor(candidates, dtype=torch.float32))[0]
+    logits: np.ndarray = _logits(
+        model, frames, torch.tensor(candidates, dtype=torch.float32), inputs.reference
+    )[0]
     return logits
 
 
@@ -167,9 +191,11 @@ def episode_noise(
     rng: np.random.Generator,
     batch: int = 10,
     clean: np.ndarray | None = None,
+    clip: bool = False,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Per threshold: (mean over logits |mean noisy - clean|, mean over logits |clean|), each (K,).
-    `clean`: the episode's clean logits (K, 3) from `clean_logits`, computed here when not given."""
+    `clean`: the episode's clean logits (K, 3) from `clean_logits`, computed here when not given;
+    `clip`: noisy frames clipped to 0..255 (the paper's protocol)."""
     if modality not in model_modalities(model.spec):
         raise VtlogError(f"the checkpoint is a {model.spec.modality} model; it reads no {modality} frames")
     thresholds = torch.tensor(candidates, dtype=torch.float32)
@@ -183,8 +209,10 @@ def episode_noise(
         frames: dict[str, np.ndarray] = {}
         for name, array in inputs.frames.items():
             stacked = np.repeat(array[None], count, axis=0)
-            frames[name] = add_gaussian_noise(stacked, sigma, rng) if name.endswith(modality) else stacked
-        total += _logits(model, frames, thresholds).sum(axis=0)
+            frames[name] = (
+                add_gaussian_noise(stacked, sigma, rng, clip) if name.endswith(modality) else stacked
+            )
+        total += _logits(model, frames, thresholds, inputs.reference).sum(axis=0)
         done += count
     mean_noisy = total / repeats
     return np.abs(mean_noisy - clean).mean(axis=-1), np.abs(clean).mean(axis=-1)
@@ -227,6 +255,7 @@ def episode_noise_cells(
     thresholds: np.ndarray,
     repeats: int,
     seed: int,
+    clip: bool = False,
 ) -> EpisodeNoise:
     """Every (modality, sigma) cell of the episode at position `index` of the run (its noise is
     seeded by that position)."""
@@ -239,7 +268,7 @@ def episode_noise_cells(
             rng = noise_rng(seed, index, modality, sigma)
             cells[(modality, float(sigma))] = episode_noise(
                 model, inputs, modality=modality, sigma=sigma, candidates=thresholds, repeats=repeats, rng=rng,
-                clean=clean,
+                clean=clean, clip=clip,
             )  # fmt: skip
     return EpisodeNoise(str(path), episode.object_class or "unknown", cells)
 
@@ -282,6 +311,7 @@ class NoiseRequest:
     thresholds: np.ndarray
     repeats: int
     seed: int
+    clip: bool = False
 
 
 class NoiseWorker:
@@ -311,7 +341,7 @@ class NoiseWorker:
         with torch_threads(self.threads), autocast_for(self.precision):
             return episode_noise_cells(
                 self.model, path, index, modalities=request.modalities, sigmas=request.sigmas,
-                thresholds=request.thresholds, repeats=request.repeats, seed=request.seed,
+                thresholds=request.thresholds, repeats=request.repeats, seed=request.seed, clip=request.clip,
             )  # fmt: skip
 
 
@@ -366,8 +396,10 @@ def run_noise_analysis(
     progress: bool = True,
     precision: str = "auto",
     executor: ExecutorChoice = LOCAL,
+    clip: bool = False,
 ) -> NoiseResult:
     """Run the noise protocol on every episode under `data`; write CSV, JSON, PNG (and MCAP).
+    `clip`: noisy frames clipped to 0..255, the paper's protocol (module docstring: not the default).
     `precision`: auto (bf16 autocast where the CPU computes bf16 natively, else fp32), fp32, bf16.
     With `executor` ray the episodes are measured on Ray actors (one per CPU of the cluster, one
     thread each, the model loaded once per actor); the numbers do not depend on where they ran."""
@@ -390,7 +422,9 @@ def run_noise_analysis(
         for path in (csv_path, json_path, png_path):
             if path.exists():
                 raise VtlogError("exists; pass --force to replace it", path=path)
-    request = NoiseRequest(tuple(modalities), tuple(float(s) for s in sigmas), thresholds, repeats, seed)
+    request = NoiseRequest(
+        tuple(modalities), tuple(float(s) for s in sigmas), thresholds, repeats, seed, clip
+    )
     measured = _measure(checkpoint, model, request, choice, [item.path for item in found], progress, executor)
     result = NoiseResult(
         checkpoint=str(checkpoint),
@@ -404,6 +438,7 @@ def run_noise_analysis(
         rows=noise_rows(measured, modalities, sigmas, thresholds),
         precision=choice.precision,
         precision_reason=f"asked: {choice.requested}; {choice.reason}",
+        clipped=clip,
     )
     write_noise_csv(result, csv_path)
     plot_noise(result, png_path)
@@ -461,7 +496,10 @@ def plot_noise(result: NoiseResult, path: Path) -> None:
             top.plot(x, [r.difference for r in rows], marker="o", color=colour, label=f"sigma {sigma:g}")
             bottom.plot(x, [100 * r.share for r in rows], marker="o", color=colour, label=f"sigma {sigma:g}")
         count = len(result.episodes)
-        top.set_title(f"{modality} noise ({count} episode{'s' * (count != 1)}, {result.repeats} repeats)")
+        clipping = "clipped to 0..255" if result.clipped else "not clipped"
+        top.set_title(
+            f"{modality} noise ({count} episode{'s' * (count != 1)}, {result.repeats} repeats, {clipping})"
+        )
         top.set_ylabel("mean |noisy - clean| logit")
         bottom.set_ylabel("share of mean |clean logit| (%)")
         bottom.set_xlabel("force threshold (GelSight max depth, px)")
@@ -515,7 +553,7 @@ def write_noisy_frames(
                 for phase in ("pinch", "slide"):
                     name = f"{phase}_{modality}"
                     sequence = inputs.sequences[name]
-                    noisy = add_gaussian_noise(sequence.frames, sigma, rng)
+                    noisy = add_gaussian_noise(sequence.frames, sigma, rng, clip=True)  # shown as images
                     shown.extend(zip(sequence.capture_ns, noisy, strict=True))
                 for capture_ns, frame in sorted(shown, key=lambda item: item[0]):
                     writer.write_compressed_image(

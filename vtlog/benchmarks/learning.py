@@ -1,12 +1,16 @@
 """`vtlog bench learn`: does the learned decision beat the thresholds a lab would use?
 
 For each seed, on a fixed simulated split: simulate grasps of the seen fruits and of the unseen
-one, convert them, train a model (the interval head by default) on three quarters of the seen
-grasps, replay every grasp, and score on the held-out seen grasps and on the unseen fruit:
+one, convert them, train a model (the concept head by default) on three quarters of the seen
+grasps (`--split held-out`; `--split leave-one-out` trains on every seen grasp, the paper's
+leave-one-fruit-out), replay every grasp, and score on the held-out seen grasps and on the unseen
+fruit:
 
-- the learned decisions: the tactile rule (the default: the interval read from the pinch's GelSight
-  contact patch, fitted to the training labels), the blend rule (the model blended with the class table
-  it reads from the frames), the interval rule reading the model alone, and the paper's rule;
+- the learned decisions: the interval rule (the network's own: for the concept head, the
+  interval it reads from its contact head's touch and its object head's class; the default
+  decision for such a model), the tactile rule (the interval read from one hand-made number, the
+  pinch's GelSight contact patch, fitted to the training labels: the default before), the blend
+  rule (the model blended with the class table it reads from the frames) and the paper's rule;
 - the baselines learned from the same training labels: one fixed threshold, a per-class table;
 - a readout of the simulator's TRUE latent parameters (stiffness, mass, friction, size,
   ripeness, bruise depth, class), trained with the same censored likelihood on the same
@@ -16,7 +20,11 @@ grasps, replay every grasp, and score on the held-out seen grasps and on the uns
 - the hindsight ceilings (thresholds chosen on the scored grasps themselves).
 
 Success is over every grasp (declining is a grasp not made), so a regression in learning
-shows as a number. The conversion step is passed in (vtlog never imports converters).
+shows as a number. Outcome accuracy (the outcome predicted at the recorded threshold against the
+recorded one) is given for the network and the readouts too, the paper's figure. The decision that
+replay makes by default is set grasp by grasp against the tactile rule and both baselines, pooled
+over the seeds with the exact sign test. The conversion step is passed in (vtlog never imports
+converters).
 """
 
 from __future__ import annotations
@@ -50,6 +58,8 @@ from vtlog.sim import synthesize
 from vtlog.sim.camera import RIPE_BLOTCH_ONSET
 from vtlog.sim.objects import stiffness_ratio
 from vtlog.sim.truth import prune_to_truth
+from vtlog.training.datasets import list_episodes, task_records
+from vtlog.training.splits import make_splits
 from vtlog.training.train import TrainConfig, train
 
 GROUPS = {"held_out_seen": "held-out grasps of the seen fruits", "unseen": f"grasps of the unseen {UNSEEN}"}
@@ -67,19 +77,33 @@ SHOWN = (
 )
 
 
+SPLITS = {"held-out": "ratio:3:1", "leave-one-out": f"holdout:{UNSEEN}"}
+"""`--split`: three quarters of the seen grasps train and a quarter is scored (and the unseen fruit),
+or every seen grasp trains (an eighth of them the inner validation) and the unseen fruit is scored."""
+
+
 @dataclass(frozen=True)
 class LearnSettings:
     """The fixed split every seed is run on."""
 
     episodes: int = 48
     unseen_episodes: int = 8
-    epochs: int = 24
+    epochs: int = 40
     preset: str = "tiny"
-    lr: float = 3e-3
-    head: str = "interval"
+    lr: float = 1e-3
+    head: str = "concept"
     jobs: int = 2
     object_loss: float | None = None  # None: training's default (vtlog.training.train.object_loss_weight)
     threads: int | None = None  # torch threads in training (None: the idle CPUs); 1 reproduces exactly
+    batch_size: int = 8
+    family: str = "vivit"
+    split: str = "held-out"
+
+    @property
+    def checkpoint(self) -> str:
+        """Which checkpoint is replayed: `best` where training stops early on its inner validation
+        (the concept recipe), else `last` (a few validation grasps would choose `best` by noise)."""
+        return "best" if self.head == "concept" else "last"
 
 
 @dataclass
@@ -92,6 +116,11 @@ class SeedRun:
     outcome_accuracy: float | None
     paired: dict[str, dict[str, Any]] = field(default_factory=dict)
     """{group: `vtlog.replay.report.paired_figures`}: the rule against each baseline, grasp by grasp."""
+    rule: str = ""
+    """The rule replay decided with by default (`auto` resolved for this seed's checkpoint)."""
+    outcome_accuracies: dict[str, dict[str, float]] = field(default_factory=dict)
+    """{group: {"network" | "tactile_readout" | "truth_readout" | "visible_readout": accuracy}}."""
+    epochs_run: int = 0
 
 
 @dataclass
@@ -105,15 +134,22 @@ class LearningBench:
             run.groups[group][policy]["success"] for run in self.runs if policy in run.groups.get(group, {})
         ]
 
+    @property
+    def rule(self) -> str:
+        """The rule replay decided with (the same on every seed of one bench)."""
+        return self.runs[0].rule if self.runs and self.runs[0].rule else DEFAULT_RULE
+
     def table(self) -> str:
         """Success over all grasps per seed, and the mean and spread, for each group."""
         lines = []
+        rule = self.rule
         for group, title in GROUPS.items():
             if not any(group in run.groups for run in self.runs):
                 continue
             grasps = self.runs[0].groups[group]["interval"]["grasps"]
             lines += [
-                f"{title} ({grasps} per seed): success over all grasps (coverage of the {DEFAULT_RULE} rule, the default)",
+                f"{title} ({grasps} per seed): success over all grasps (coverage of the {rule} rule, replay's "
+                "default for this model)",
                 "",
             ]
             header = (
@@ -129,18 +165,24 @@ class LearningBench:
                 cells = "".join(f"{100 * v:>11.1f}%" for v in values)
                 spread = f"{100 * float(np.mean(values)):.1f} ± {100 * float(np.std(values)):.1f}%"
                 lines.append(f"{policy:<22}{cells}{spread:>16}")
-            coverage = [run.groups[group][DEFAULT_RULE]["coverage"] for run in self.runs]
-            lines.append(
-                f"{'(' + DEFAULT_RULE + ' coverage)':<22}" + "".join(f"{100 * c:>11.1f}%" for c in coverage)
-            )
+            coverage = [run.groups[group][rule]["coverage"] for run in self.runs]
+            lines.append(f"{'(' + rule + ' coverage)':<22}" + "".join(f"{100 * c:>11.1f}%" for c in coverage))
+            for name in OUTCOME_SOURCES:
+                found = [run.outcome_accuracies.get(group, {}).get(name) for run in self.runs]
+                accuracies = [v for v in found if v is not None]
+                if accuracies and len(accuracies) == len(found):
+                    cells = "".join(f"{100 * v:>11.1f}%" for v in accuracies)
+                    lines.append(
+                        f"{'outcome acc. ' + name:<22}{cells}{100 * float(np.mean(accuracies)):>15.1f}%"
+                    )
             pooled = self.pooled_paired(group)
             if pooled:
                 parts = [
-                    f"{baseline} {c.only_first}:{c.only_second} (p = {c.p_value:.3f})"
+                    f"{baseline} {c.only_first}:{c.only_second} (p = {c.p_value:.3g})"
                     for baseline, c in pooled.items()
                 ]
                 lines.append(
-                    f"{DEFAULT_RULE} grasp by grasp, pooled over the seeds (grasps only it : only the baseline "
+                    f"{rule} grasp by grasp, pooled over the seeds (grasps only it : only the baseline "
                     f"got right; two-sided exact sign test): {', '.join(parts)}"
                 )
             lines.append("")
@@ -178,19 +220,26 @@ def run_learning_bench(
         echo(
             f"seed {seed}: simulate, convert, train a {settings.preset} {settings.head}-head ViViT, replay ..."
         )
-        replay, held_out = _run_seed(out_dir / f"seed-{seed}", convert, seed, settings, progress)
-        groups = seen_and_unseen(replay.episodes, held_out)
-        training = [r for r in replay.episodes if r.episode not in held_out and r.object_class != UNSEEN]
+        replay, held_out, trained_on, epochs_run = _run_seed(
+            out_dir / f"seed-{seed}", convert, seed, settings, progress
+        )
+        groups = {name: part for name, part in seen_and_unseen(replay.episodes, held_out).items() if part}
+        training = [r for r in replay.episodes if r.episode in trained_on]
         records = truth_records(replay.episodes)  # the seed's truth sidecars, read once
         truth = safe_intervals(records)
-        scores = _score_groups(replay, groups, training, records, truth)
-        accuracy = [r.outcome_correct for r in groups["held_out_seen"] if r.outcome_correct is not None]
+        scores, accuracies = _score_groups(replay, groups, training, records, truth)
+        accuracy = [
+            r.outcome_correct for r in groups.get("held_out_seen", []) if r.outcome_correct is not None
+        ]
         run = SeedRun(
             seed,
             scores,
             time.perf_counter() - start,
             sum(accuracy) / len(accuracy) if accuracy else None,
             group_paired_figures(replay, groups, truth),
+            replay.rule,
+            accuracies,
+            epochs_run,
         )
         bench.runs.append(run)
         echo(f"seed {seed}: done in {run.seconds:.0f} s")
@@ -199,7 +248,11 @@ def run_learning_bench(
 
 def _run_seed(
     root: Path, convert: ConvertSources, seed: int, settings: LearnSettings, progress: bool
-) -> tuple[ReplayResult, set[str]]:
+) -> tuple[ReplayResult, set[str], set[str], int]:
+    """Simulate, convert, train and replay one seed: (the replay, the held-out seen grasps' paths,
+    the training grasps' paths, the epochs trained)."""
+    if settings.split not in SPLITS:
+        raise ValueError(f"unknown bench split {settings.split!r}; use {' or '.join(SPLITS)}")
     sources = root / "sources"
     fruit = synthesize("fruit", sources / "fruit", episodes=settings.episodes, classes=list(SEEN), seed=seed,
                        jobs=settings.jobs, force=True, progress=progress)  # fmt: skip
@@ -209,22 +262,31 @@ def _run_seed(
     convert([fruit.out_dir, unseen.out_dir], episodes, jobs=settings.jobs, progress=progress)
     for folder in (fruit.out_dir, unseen.out_dir):
         prune_to_truth(folder)  # the episodes hold every source byte; a seed's sources were ~1 GB
+    leave_one_out = settings.split == "leave-one-out"
+    # Leave-one-out trains on the folder of both fruits' episodes, its split holding the unseen one out.
+    data_dir = episodes if leave_one_out else episodes / "fruit"
     trained = train(
-        TrainConfig(task="grasp", family="vivit", data_dir=episodes / "fruit", run_dir=root / "training",
-                    preset=settings.preset, split="ratio:3:1", epochs=settings.epochs, lr=settings.lr, batch_size=4,
-                    seed=seed, cache_dir=root / ".frame-cache", progress=progress, register=False, force=True,
-                    head=settings.head, object_loss=settings.object_loss, threads=settings.threads),
+        TrainConfig(task="grasp", family=settings.family, data_dir=data_dir, run_dir=root / "training",
+                    preset=settings.preset, split=SPLITS[settings.split], epochs=settings.epochs, lr=settings.lr,
+                    batch_size=settings.batch_size, seed=seed, cache_dir=root / ".frame-cache", progress=progress,
+                    register=False, force=True, head=settings.head, object_loss=settings.object_loss,
+                    threads=settings.threads),
         echo=lambda _line: None,
     )  # fmt: skip
-    checkpoint = trained.splits[0].last
-    held_out = {
-        str(episodes / "fruit" / name)
-        for name in read_checkpoint_config(checkpoint).training["test_episodes"]
-    }
+    split = trained.splits[0]
+    checkpoint = split.best if settings.checkpoint == "best" else split.last
+    tested = {str(data_dir / name) for name in read_checkpoint_config(checkpoint).training["test_episodes"]}
+    held_out = set() if leave_one_out else tested
+    records = task_records(list_episodes(data_dir), "grasp", data_dir)
+    trained_on = {str(r.path) for r in make_splits(records, SPLITS[settings.split], seed)[0].train}
     found = [f.path for f in find_episode_files([episodes / "fruit", episodes / UNSEEN])]
     replay = replay_episodes(found, model=str(checkpoint), out_dir=None, thresholds=parse_thresholds(DEFAULT_THRESHOLDS),
                              jobs=1, progress=progress)  # fmt: skip
-    return replay, held_out
+    return replay, held_out, trained_on, len(split.history)
+
+
+OUTCOME_SOURCES = ("network", "tactile_readout", "truth_readout", "visible_readout")
+"""Whose outcome accuracy (at the recorded threshold) the bench reports."""
 
 
 def _score_groups(
@@ -233,16 +295,17 @@ def _score_groups(
     training: list[EpisodeReplay],
     records: dict[str, dict[str, Any]],
     truth: dict[str, SafeInterval],
-) -> dict[str, dict[str, dict[str, Any]]]:
+) -> tuple[dict[str, dict[str, dict[str, Any]]], dict[str, dict[str, float]]]:
     """Every policy of the replay report per group, plus the truth readout and the frames-visible
     readout fitted on `training` (`records`: the episodes' truth records; `truth`: their safe
-    intervals)."""
+    intervals); and each group's outcome accuracies (`OUTCOME_SOURCES`)."""
     readouts = {
         "truth_readout": _fit_truth_readout(training, records, truth_features, TRUTH_FEATURES),
         "visible_readout": _fit_truth_readout(training, records, visible_features, VISIBLE_FEATURES),
     }
     candidates = np.asarray(replay.thresholds)
     scored = group_policy_scores(replay, groups, truth)
+    accuracies: dict[str, dict[str, float]] = {}
     for name, scores in scored.items():
         for policy, readout in readouts.items():
             choices = [
@@ -255,7 +318,25 @@ def _score_groups(
                 if r.episode in truth
             ]
             scores[policy] = score_policy(choices, replay.thresholds).to_json()
-    return scored
+        accuracies[name] = _outcome_accuracies(groups[name], records, readouts)
+    return scored, accuracies
+
+
+def _outcome_accuracies(
+    replays: list[EpisodeReplay], records: dict[str, dict[str, Any]], readouts: dict[str, TruthReadout]
+) -> dict[str, float]:
+    """The share of grasps whose recorded outcome each source predicts at the recorded threshold."""
+    labelled = [r for r in replays if r.recorded_outcome in OUTCOMES and r.recorded_threshold]
+    if not labelled:
+        return {}
+    found = {"network": [r.outcome_correct for r in labelled]}
+    if all(r.tactile_at_recorded is not None for r in labelled):
+        found["tactile_readout"] = [r.tactile_at_recorded == r.recorded_outcome for r in labelled]
+    for name, readout in readouts.items():
+        if all(r.episode in records for r in labelled):
+            found[name] = [readout.outcome(records[r.episode], float(r.recorded_threshold or 0.0)) == r.recorded_outcome
+                           for r in labelled]  # fmt: skip
+    return {name: sum(bool(v) for v in values) / len(values) for name, values in found.items()}
 
 
 def truth_features(record: dict[str, Any]) -> list[float]:
@@ -324,6 +405,11 @@ class TruthReadout:
             return float(self.readout.safe_probability(features, np.array([threshold]))[0])
 
         return learned_interval_rule(candidates, lower, upper, safe_at).threshold
+
+    def outcome(self, record: dict[str, Any], threshold: float) -> str:
+        """The outcome the readout predicts for one instance at a threshold."""
+        probabilities = self.readout.probabilities(self.features(record), np.array([threshold]))[0]
+        return OUTCOMES[int(np.argmax(probabilities))]
 
 
 def _fit_truth_readout(

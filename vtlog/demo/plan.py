@@ -42,6 +42,9 @@ class DemoPlan:
     attention_episodes: int
     camera_reduction: int = 1
     """The fruit grasps' RealSense frames at 1/N of 640x480 (`synthesize`'s `camera_reduction`)."""
+    batch_size: int = 8
+    contact_episodes: int = 6
+    """Held-out grasps whose tactile rollout is measured against the simulator's true contact region."""
 
     @property
     def camera_size(self) -> tuple[int, int]:
@@ -65,10 +68,10 @@ class DemoPlan:
         # quick run has 8 epochs to stay under 2 minutes on a slow host; at 1e-3 its training
         # accuracy stayed at the majority class's until epoch 11, at 2e-3 it leaves it at epoch 8.
         if quick:
-            return cls(fruit_episodes=36, unseen_episodes=6, bag_grasps=2, preset="tiny", epochs=8, lr=2e-3, noise_episodes=2,
-                       noise_repeats=3, attention_episodes=1, camera_reduction=2)  # fmt: skip
-        return cls(fruit_episodes=120, unseen_episodes=12, bag_grasps=3, preset="tiny", epochs=12, lr=1e-3, noise_episodes=6,
-                   noise_repeats=10, attention_episodes=2, camera_reduction=2)  # fmt: skip
+            return cls(fruit_episodes=36, unseen_episodes=6, bag_grasps=2, preset="tiny", epochs=12, lr=3e-3, noise_episodes=2,
+                       noise_repeats=3, attention_episodes=1, camera_reduction=2, contact_episodes=2)  # fmt: skip
+        return cls(fruit_episodes=120, unseen_episodes=12, bag_grasps=3, preset="tiny", epochs=12, lr=3e-3, noise_episodes=6,
+                   noise_repeats=5, attention_episodes=2, camera_reduction=2, contact_episodes=6)  # fmt: skip
 
 
 @dataclass

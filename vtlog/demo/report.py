@@ -18,6 +18,69 @@ def _num(value: Any) -> str:
     return "–" if value is None else f"{value:.2f}"
 
 
+def _rule_sentence(rule: str) -> str:
+    if rule == "interval":
+        return (
+            "The interval rule is the decision this demo writes: the network's own safe interval, read by its concept "
+            "head from the touch its tactile Transformer's contact head sees (the pinch's peak and the slide's mean "
+            "contact, learned from contact masks computed from the frames) and the class its object head sees."
+        )
+    return f"The {rule} rule is the decision this demo writes."
+
+
+def _noise_verdict(f: dict[str, Any]) -> list[str]:
+    """Which modality's noise moves the logits more, per sigma (the paper: the tactile one)."""
+    noise = f.get("noise") or {}
+    if "visual" not in noise or "tactile" not in noise:
+        return []
+    parts = []
+    for sigma, cell in noise["tactile"].items():
+        visual = noise["visual"].get(sigma)
+        if visual is None:
+            continue
+        more = "tactile" if cell["difference"] > visual["difference"] else "visual"
+        ratio = cell["difference"] / max(visual["difference"], 1e-12)
+        parts.append(f"σ={sigma}: {more} ({ratio:.1f}x the tactile/visual ratio)")
+    clipping = "clipped to 0..255 (the paper's protocol)" if f.get("noise_clipped") else (
+        "not clipped to 0..255 (clipping shifts the mean of dark camera frames, a change beyond the noise; "
+        "`vtlog noise --clip` gives the paper's protocol)"
+    )  # fmt: skip
+    return [
+        f"Which modality's noise moves the logits more: {'; '.join(parts)}. The paper found the tactile noise "
+        f"moving the outputs far more than the visual. The noise here is {clipping}.",
+        "",
+    ]
+
+
+def _attention_lines(f: dict[str, Any]) -> list[str]:
+    """The tactile rollout's mass inside the simulator's true contact region."""
+    found = f.get("attention_in_contact") or {}
+    if not found.get("contact") and not found.get("mean"):
+        return []
+    rows = []
+    for name in ("pinch_tactile", "slide_tactile"):
+        cells = [found.get(start, {}).get(name) for start in ("contact", "mean")]
+        rows.append(f"| {name} | {_ratio(cells[0])} | {_ratio(cells[1])} |")
+    return [
+        "## Attention inside the contact",
+        "",
+        f"The ViViT's attention rollout on {f.get('contact_episodes', 0)} held-out grasps: its mass inside the "
+        "simulator's true contact region (depth > 0.05 px) over that region's share of the frame (1.0: no more "
+        "than its area). The replay's rollout starts from the output tokens the decision reads, each weighted by its "
+        "predicted contact (a concept model's decision reads its tokens one by one); the plain rollout starts from "
+        "the mean output token, as for a model whose embedding is that mean.",
+        "",
+        "| sequence | rollout as replay draws it | from the mean output token |",
+        "|---|---|---|",
+        *rows,
+        "",
+    ]
+
+
+def _ratio(value: float | None) -> str:
+    return "–" if value is None else f"{value:.2f}x"
+
+
 def report_markdown(result: DemoResult, plan: DemoPlan, quick: bool) -> str:
     f = result.figures
     out = result.out_dir
@@ -51,10 +114,12 @@ def report_markdown(result: DemoResult, plan: DemoPlan, quick: bool) -> str:
             "true safe interval. Success is over every grasp (a declined grasp is a grasp not made); coverage = grasps "
             "made / grasps; distance = how far (px) chosen thresholds lie outside the true interval; ECE = calibration "
             "error of p(safe) (each rule's own). The baselines are learned from the same training labels as the model; "
-            "the ceilings are chosen with hindsight on the grasps scored. The tactile rule (the decision this demo "
-            "writes) reads the interval fitted to the training labels as a function of the largest GelSight contact "
-            "patch of the pinch (it grows with the object's stiffness and size); the blend rule averages the model's p(safe) with "
-            "the per-class table's, read through the class the object head sees in the frames.",
+            "the ceilings are chosen with hindsight on the grasps scored. "
+            + _rule_sentence(f.get("decision_rule", "tactile"))
+            + " The tactile rule reads the interval fitted to the training labels as a function of one hand-made "
+            "number, the largest GelSight contact patch of the pinch (it grows with the object's stiffness and size); "
+            "the blend rule averages the model's p(safe) with the per-class table's, read through the class the object "
+            "head sees in the frames.",
             "",
         ]
         for group, title in (
@@ -102,9 +167,8 @@ def report_markdown(result: DemoResult, plan: DemoPlan, quick: bool) -> str:
             + " | ".join(f"{c['difference']:.3f} ({_pct(c['share'])})" for c in cells.values())
             + " |"
         )
+    lines += ["", *_noise_verdict(f), *_attention_lines(f), "## Files"]
     lines += [
-        "",
-        "## Files",
         "",
         f"- episodes: `{result.episodes_dir}` (one MCAP per grasp; manifest `{result.episodes_dir / 'manifest.jsonl'}`); "
         f"the simulated sources in `{out / 'sources'}` keep only their truth sidecars unless `--keep-sources` "

@@ -95,13 +95,14 @@ def _train(
     cache = result.out_dir / ".frame-cache"
     trained = train(
         TrainConfig(task="grasp", family="vivit", data_dir=fruit_episodes, run_dir=run_dir, preset=plan.preset,
-                    split="ratio:3:1", epochs=plan.epochs, lr=plan.lr, batch_size=4, seed=seed, cache_dir=cache,
-                    progress=progress, register=False),
+                    split="ratio:3:1", epochs=plan.epochs, lr=plan.lr, batch_size=plan.batch_size, seed=seed,
+                    cache_dir=cache, progress=progress, register=False),
         echo=lambda line: echo(f"    {line}"),
     )  # fmt: skip
-    # The last checkpoint: with a handful of validation grasps "best" is chosen by noise; the
-    # held-out grasps were never used to choose anything.
-    checkpoint = trained.splits[0].last
+    # The concept recipe stops on its inner validation grasps (part of the training fruits): its
+    # best checkpoint. The held-out grasps were never used to choose anything.
+    split = trained.splits[0]
+    checkpoint = split.best if read_checkpoint_config(split.best).spec.head == "concept" else split.last
     with _idle_threads():
         seen = evaluate_checkpoint(checkpoint, fruit_episodes, cache_dir=cache)
         unseen = evaluate_checkpoint(checkpoint, unseen_episodes, split="all", cache_dir=cache)
@@ -150,6 +151,46 @@ def _analyses(
     _views(result, attention_inputs, progress, echo)
     done()
     return noise
+
+
+CONTACT_DEPTH_PX = 0.05
+"""The simulator's true contact region: where its depth map is deeper than this."""
+
+
+def attention_in_true_contact(
+    checkpoint: Path, episodes: list[Path], source_dir: Path
+) -> dict[str, dict[str, float | None]]:
+    """Per tactile sequence, the rollout's mass inside the simulator's true contact region over that
+    region's share of the frame (`vtlog.analysis.attention.contact_mass_ratio`), averaged over
+    `episodes` (those of `source_dir`'s truth): as replay's rollout starts (`contact`: from the
+    tokens the decision reads, for a concept model) and from the mean output token (`mean`)."""
+    from vtlog.analysis.attention import contact_mass_ratio, episode_rollout
+    from vtlog.episode import Episode
+    from vtlog.models.checkpoint import load_grasp_model
+    from vtlog.sim import read_depth_maps, read_truth
+
+    model, config = load_grasp_model(checkpoint)
+    model.eval()
+    truth = read_truth(source_dir)["episodes"]
+    found: dict[str, dict[str, list[float]]] = {"contact": {}, "mean": {}}
+    for path in episodes:
+        episode = Episode.open(path)
+        record = truth.get(episode.info.get("source", ""))
+        if record is None:
+            continue
+        depth = read_depth_maps(source_dir, record)
+        for start, contact_start in (("contact", True), ("mean", False)):
+            for name, result in episode_rollout(model, episode, contact_start=contact_start).items():
+                if not name.endswith("tactile"):
+                    continue
+                masks = depth[f"{name.split('_')[0]}_depth"][list(result.frame_indices)] > CONTACT_DEPTH_PX
+                ratio = contact_mass_ratio(result.spatial, masks, config.spec.tactile.image_size)
+                if ratio is not None:
+                    found[start].setdefault(name, []).append(ratio)
+    return {
+        start: {name: float(sum(values) / len(values)) for name, values in per_name.items()}
+        for start, per_name in found.items()
+    }
 
 
 def _views(
@@ -219,12 +260,23 @@ def run_demo(
     # In `jobs` processes: decoding each episode's frames is most of a replay, one core's work
     # (17 quick-demo episodes: 10.1-11.4 s in one process, 5.1-6.2 s in two; same decisions).
     replay, summary = _replay(result, checkpoint, held_out, others, jobs, progress)
+    echo(f"    decision rule: {replay.rule} ({_rule_note(replay.rule)})")
     done()
 
     noise = _analyses(result, plan, checkpoint, held_out, replay, seed, progress, echo)
+    done = _step(result, "attention inside the simulator's true contact region", echo)
+    with _idle_threads():
+        in_contact = attention_in_true_contact(
+            checkpoint, held_out[: plan.contact_episodes], sources.fruit.out_dir
+        )
+    done()
     result.figures = _figures(
         trained, seen_accuracy, unseen_accuracy, summary, replay, noise, time.perf_counter() - started
     )
+    result.figures["attention_in_contact"] = in_contact
+    result.figures["contact_episodes"] = min(plan.contact_episodes, len(held_out))
+    result.figures["decision_rule"] = replay.rule
+    result.figures["noise_clipped"] = noise.clipped
     result.figures["replay_processes"] = jobs
     groups = seen_and_unseen(replay.episodes, {str(path) for path in held_out})
     truth = load_truth(replay.episodes)
@@ -233,6 +285,16 @@ def run_demo(
     write_text_atomic(result.report, report_markdown(result, plan, quick))
     write_text_atomic(out_dir / "figures.json", json.dumps(result.figures, indent=2, default=str))
     return result
+
+
+def _rule_note(rule: str) -> str:
+    return (
+        "the network's own interval, read from the touch its contact head sees and the class its object head sees"
+        if rule == "interval"
+        else "the interval read from the pinch's GelSight contact patch"
+        if rule == "tactile"
+        else "as asked"
+    )
 
 
 def _figures(

@@ -101,6 +101,10 @@ class PatchEmbedding(nn.Module):
         # with one sign) until layer-normed tokens, hence attention, no longer tell patches
         # apart: a tiny model's attention stayed uniform on GelSight frames (mean pixel ~0.67).
         self.register_buffer("pixel_mean", torch.full((in_channels,), DEFAULT_PIXEL_MEAN))
+        self.fold_scaling = False
+        """Scale and centre through the kernel and bias instead of the pixels (the same function,
+        without two passes over every input pixel; a model of input version 2 and later: earlier
+        checkpoints keep their exact arithmetic)."""
 
     def set_pixel_mean(self, mean: Tensor) -> None:
         """Centre inputs on `mean` (per channel, 0..1 units) from now on."""
@@ -112,8 +116,20 @@ class PatchEmbedding(nn.Module):
         """(B, T, C, H, W) raw 0..255 pixels -> (B, T, N, D) with N = patches per frame."""
         check_frames(frames, self.geometry, self.in_channels, None)
         b = frames.shape[0]
-        centre = self.pixel_mean.to(frames.dtype).view(1, -1, 1, 1)
-        x = self.proj(rearrange(frames, "b t c h w -> (b t) c h w") * PIXEL_SCALE - centre)
+        if self.fold_scaling:
+            # conv(s x - m) = (s W) x + (b - sum_c m_c sum_k W_ck)
+            weight = self.proj.weight * PIXEL_SCALE
+            assert self.proj.bias is not None  # the projection is built with one
+            bias = self.proj.bias - torch.einsum(
+                "ochw,c->o", self.proj.weight, self.pixel_mean.to(weight.dtype)
+            )
+            x = F.conv2d(
+                rearrange(frames, "b t c h w -> (b t) c h w"), weight.to(frames.dtype), bias.to(frames.dtype),
+                stride=self.proj.stride,
+            )  # fmt: skip
+        else:
+            centre = self.pixel_mean.to(frames.dtype).view(1, -1, 1, 1)
+            x = self.proj(rearrange(frames, "b t c h w -> (b t) c h w") * PIXEL_SCALE - centre)
         tokens: Tensor = rearrange(x, "(b t) d gh gw -> b t (gh gw) d", b=b)
         return tokens
 
@@ -162,4 +178,10 @@ class SequenceEncoder(nn.Module):
 
     def encode(self, frames: Tensor, *, return_attention: bool) -> tuple[Tensor, list[BlockAttention] | None]:
         """Subclasses implement the encoder here."""
+        raise NotImplementedError
+
+    def encode_tokens(self, frames: Tensor) -> tuple[Tensor, Tensor]:
+        """The sequence embedding (B, D) and the encoder's last per-place features, (B, T, gh, gw, C):
+        a transformer's final patch tokens on its patch grid, a CNN's last feature map (what a
+        per-patch read-out such as the contact head reads)."""
         raise NotImplementedError

@@ -119,6 +119,20 @@ def checkpoint_config(model: Model, training: Mapping[str, Any] | None = None) -
     )
 
 
+def readable_checkpoint(path: str | Path) -> Path:
+    """The checkpoint a path given by a user means: a checkpoint folder (`config.json` and
+    `model.safetensors`), its `model.safetensors` or `config.json`, a training run folder (its
+    `best/`, or `last/` where training has written no best yet), or NAME.safetensors / NAME.json."""
+    p = Path(path)
+    if p.name in (WEIGHTS_NAME, CONFIG_NAME) and (p.parent / CONFIG_NAME).is_file():
+        return p.parent
+    if p.is_dir() and not (p / CONFIG_NAME).is_file():
+        for part in ("best", "last"):
+            if (p / part / CONFIG_NAME).is_file():
+                return p / part
+    return p
+
+
 def checkpoint_paths(path: str | Path) -> tuple[Path, Path]:
     """(weights, config) paths for a checkpoint directory, .safetensors or .json path."""
     p = Path(path)
@@ -171,8 +185,8 @@ def save_checkpoint(
 
 
 def read_checkpoint_config(path: str | Path) -> CheckpointConfig:
-    """Read and validate only the JSON config of a checkpoint."""
-    _, config_path = checkpoint_paths(path)
+    """Read and validate only the JSON config of a checkpoint (any path `readable_checkpoint` takes)."""
+    _, config_path = checkpoint_paths(readable_checkpoint(path))
     try:
         text = config_path.read_text(encoding="utf-8")
     except FileNotFoundError:
@@ -263,6 +277,7 @@ def _load_tensors(model: Model, weights_path: Path, config: CheckpointConfig) ->
 
 def load_weights(model: Model, path: str | Path) -> CheckpointConfig:
     """Load a checkpoint into an existing model after checking it was saved for the same spec."""
+    path = readable_checkpoint(path)
     weights_path, config_path = checkpoint_paths(path)
     config = read_checkpoint_config(path)
     problems = _mismatches(config.spec, model.spec)
@@ -284,8 +299,9 @@ def load_checkpoint(
 
     Each given expectation (family, task, modality, input sizes per modality as (W, H)) is
     checked first; a mismatch raises CheckpointError naming the checkpoint's and the
-    expected value. The model is returned in eval mode.
+    expected value. The model is returned in eval mode. `path`: any path `readable_checkpoint` takes.
     """
+    path = readable_checkpoint(path)
     weights_path, config_path = checkpoint_paths(path)
     config = read_checkpoint_config(path)
     spec = config.spec

@@ -67,8 +67,13 @@ class ResNet18(nn.Module):
 
     def forward(self, x: Tensor) -> Tensor:
         """Global-average-pooled features of the last stage."""
-        pooled: Tensor = self.pool(self.stages(self.stem(x)))
+        pooled: Tensor = self.pool(self.feature_map(x))
         return pooled.flatten(1)
+
+    def feature_map(self, x: Tensor) -> Tensor:
+        """The last stage's features (N, C, h, w), before pooling."""
+        out: Tensor = self.stages(self.stem(x))
+        return out
 
 
 class CnnLstmEncoder(SequenceEncoder):
@@ -98,3 +103,12 @@ class CnnLstmEncoder(SequenceEncoder):
         # hidden is (layers, B, H); the top layer's final state summarises the sequence.
         last: Tensor = hidden[-1]
         return last, None
+
+    def encode_tokens(self, frames: Tensor) -> tuple[Tensor, Tensor]:
+        """The last hidden state and the CNN's last feature map per frame (B, T, h, w, C)."""
+        check_frames(frames, self.geometry, self.in_channels, self.num_frames)
+        b = frames.shape[0]
+        maps = self.cnn.feature_map(rearrange(frames, "b t c h w -> (b t) c h w") * PIXEL_SCALE)
+        features = self.cnn.pool(maps).flatten(1)
+        _, (hidden, _) = self.lstm(rearrange(self.to_lstm(features), "(b t) f -> b t f", b=b))
+        return hidden[-1], rearrange(maps, "(b t) c h w -> b t h w c", b=b)

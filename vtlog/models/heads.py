@@ -6,13 +6,21 @@ to a fused embedding of 40) and the interface `fuse` / `score`:
 - `GraspOutcomeHead` (`--head paper`) follows the paper: the threshold goes through
   Linear(1,8) -> LeakyReLU -> Linear(8,20); the concatenation (60) goes through an MLP
   60-30-15-3 with LeakyReLU. Nothing ties the outcomes of two thresholds together.
-- `IntervalOutcomeHead` (`--head interval`, the default) builds the physics in: the outcome
+- `IntervalOutcomeHead` (`--head interval`) builds the physics in: the outcome
   at threshold t is ordered, slip below the object's slip limit a, damage above its damage
   limit b, safe between. From the fused embedding it predicts a < b and a sharpness s, and
   p(slip | t) = sigmoid((a - t) / s), p(damage | t) = sigmoid((t - b) / s), p(safe) the rest
   (positive whenever a < b). It returns log-probabilities, so softmax gives the probabilities
   back and cross-entropy is the likelihood of the recorded outcome at the recorded threshold
   (each label is a censored look at the interval).
+
+`ConceptHead` (`--head concept`, the default of new models) is the interval head on what the
+network perceives rather than on its whole fused embedding: the touch its tactile encoder's
+contact head reads (the pinch's peak and the slide's mean contact area) and the object class
+its object head reads (class probabilities). A few dozen censored labels cannot fit a head on a
+40-value embedding (it stays at the population's interval or chases noise), but they can fit
+one on a handful of named quantities, each learned from labels every recording has (contact
+masks computed from the frames, the object's class), a concept bottleneck.
 """
 
 from __future__ import annotations
@@ -55,12 +63,19 @@ def per_grasp_thresholds(fused: Tensor, thresholds: Tensor) -> Tensor:
 
 
 class FusionHead(nn.Module):
-    """What both grasp-outcome heads share: the sequence embeddings fused to `fused_dim`."""
+    """What the grasp-outcome heads share: the sequence embeddings fused to `fused_dim`, and with
+    `norm` standardised (each grasp's fused values to zero mean and unit spread, a layer norm
+    without parameters: the same at training and inference, whatever the batch): the fused
+    embedding of a trained model varies little around a large offset, which a head reading it raw
+    cannot learn from (docs/experiments.md)."""
 
-    def __init__(self, num_sequences: int, sequence_dim: int, fused_dim: int = FUSED_DIM) -> None:
+    def __init__(
+        self, num_sequences: int, sequence_dim: int, fused_dim: int = FUSED_DIM, norm: bool = False
+    ) -> None:
         super().__init__()
         self.fusion = nn.Linear(num_sequences * sequence_dim, fused_dim)
         self.fused_dim = fused_dim
+        self.norm: nn.LayerNorm | None = nn.LayerNorm(fused_dim, elementwise_affine=False) if norm else None
 
     def score(self, fused: Tensor, thresholds: Tensor) -> Tensor:
         raise NotImplementedError
@@ -71,6 +86,8 @@ class FusionHead(nn.Module):
         # The head is tiny: keep it in fp32 even under autocast, so bf16 rounding stays in the encoders.
         with torch.autocast(device_type=joint.device.type, enabled=False):
             fused: Tensor = self.fusion(joint)
+            if self.norm is not None:
+                fused = self.norm(fused)
         return fused
 
 
@@ -78,9 +95,14 @@ class GraspOutcomeHead(FusionHead):
     """Fusion of sequence embeddings plus the per-threshold outcome MLP (slip / safe / damage)."""
 
     def __init__(
-        self, num_sequences: int, sequence_dim: int, num_classes: int = 3, fused_dim: int = FUSED_DIM
+        self,
+        num_sequences: int,
+        sequence_dim: int,
+        num_classes: int = 3,
+        fused_dim: int = FUSED_DIM,
+        norm: bool = False,
     ) -> None:
-        super().__init__(num_sequences, sequence_dim, fused_dim)
+        super().__init__(num_sequences, sequence_dim, fused_dim, norm)
         self.threshold = ThresholdEmbedding()
         self.fc1 = nn.Linear(fused_dim + self.threshold.out_features, 30)
         self.fc2 = nn.Linear(30, 15)
@@ -116,8 +138,9 @@ class IntervalOutcomeHead(FusionHead):
         fused_dim: int = FUSED_DIM,
         span: tuple[float, float] = THRESHOLD_SPAN,
         hidden: int = 30,
+        norm: bool = False,
     ) -> None:
-        super().__init__(num_sequences, sequence_dim, fused_dim)
+        super().__init__(num_sequences, sequence_dim, fused_dim, norm)
         self.fc1 = nn.Linear(fused_dim, hidden)
         self.out = nn.Linear(hidden, 3)  # lower limit, log-gap, sharpness (raw)
         self.centre = (span[0] + span[1]) / 2
@@ -181,6 +204,72 @@ def _log_difference(log_big: Tensor, log_small: Tensor) -> Tensor:
     """log(exp(log_big) - exp(log_small)) for log_small < log_big; the clamp keeps it finite
     where float32 rounds the two together."""
     return log_big + torch.log1p(-torch.exp(torch.clamp(log_small - log_big, max=-1e-7)))
+
+
+class ConceptHead(nn.Module):
+    """The interval head on the concepts a grasp model perceives (module docstring): the concept
+    vector is standardised by the training grasps' mean and spread (buffers set when the head is
+    fitted, `vtlog.training.concepts`) and read by a small interval head."""
+
+    WIDTH = 16
+
+    def __init__(self, num_concepts: int) -> None:
+        super().__init__()
+        self.num_concepts = num_concepts
+        self.readout = IntervalOutcomeHead(1, num_concepts, fused_dim=self.WIDTH, hidden=self.WIDTH)
+        self.register_buffer("concept_mean", torch.zeros(num_concepts))
+        self.register_buffer("concept_scale", torch.ones(num_concepts))
+
+    concept_mean: Tensor
+    concept_scale: Tensor
+
+    def standardised(self, concepts: Tensor) -> Tensor:
+        """(B, K) concepts -> (B, K) in training spreads from the training mean."""
+        if concepts.shape[-1] != self.num_concepts:
+            raise ModelInputError(
+                f"the concept head reads {self.num_concepts} concepts, got {concepts.shape[-1]}"
+            )
+        return (concepts.float() - self.concept_mean) / self.concept_scale
+
+    def interval(self, concepts: Tensor) -> Tensor:
+        """(B, K) concepts -> (B, 3) slip limit, damage limit, sharpness."""
+        with torch.autocast(device_type=concepts.device.type, enabled=False):
+            return self.readout.interval(self.readout.fuse([self.standardised(concepts)]))
+
+    def score(self, concepts: Tensor, thresholds: Tensor) -> Tensor:
+        """(B, K) concepts and thresholds (B, K') or (K',) -> log-probabilities (B, K', 3)."""
+        return interval_log_probabilities(
+            self.interval(concepts), per_grasp_thresholds(concepts, thresholds).float()
+        )
+
+
+class ConceptOutcomeHead(FusionHead):
+    """The fusion (standardised) for the object head, and the outcome read from the concepts: a
+    grasp's embedding is the fused embedding followed by its concepts (`GraspOutcomeModel.embed`),
+    and `score` / `interval` read the concepts alone."""
+
+    def __init__(
+        self, num_sequences: int, sequence_dim: int, num_concepts: int, fused_dim: int = FUSED_DIM
+    ) -> None:
+        super().__init__(num_sequences, sequence_dim, fused_dim, norm=True)
+        self.concepts = ConceptHead(num_concepts)
+
+    def concept_part(self, embedding: Tensor) -> Tensor:
+        """The concepts of a grasp embedding (B, fused_dim + K) -> (B, K)."""
+        if embedding.shape[-1] != self.fused_dim + self.concepts.num_concepts:
+            raise ModelInputError(
+                f"a concept model's grasp embedding has {self.fused_dim + self.concepts.num_concepts} values "
+                f"(fused, then concepts), got {embedding.shape[-1]}"
+            )
+        return embedding[..., self.fused_dim :]
+
+    def interval(self, embedding: Tensor) -> Tensor:
+        """(B, fused_dim + K) -> (B, 3): slip limit, damage limit, sharpness."""
+        return self.concepts.interval(self.concept_part(embedding))
+
+    def score(self, embedding: Tensor, thresholds: Tensor) -> Tensor:
+        """(B, fused_dim + K) and thresholds (B, K') or (K',) -> log-probabilities (B, K', 3)."""
+        return self.concepts.score(self.concept_part(embedding), thresholds)
 
 
 class SlipHead(nn.Module):

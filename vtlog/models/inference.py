@@ -263,6 +263,18 @@ class _FastViViT(nn.Module):
     def forward(self, frames: Tensor, moments: list[_BlockMoments] | None = None) -> Tensor:
         """(B, T, C, H, W) raw 0..255 pixels -> mean-pooled embedding (B, D) in fp32; `moments`
         (one per block), if given, accumulates every block's matmul inputs."""
+        return self._normed(frames, moments).mean(dim=(0, 2))
+
+    def encode_tokens(self, frames: Tensor) -> tuple[Tensor, Tensor]:
+        """The mean-pooled embedding (B, D) and the normed tokens (B, T, gh, gw, D), fp32."""
+        normed = self._normed(frames, None)
+        gw, gh = self.geometry.grid
+        t, b = normed.shape[:2]
+        tokens = normed.view(t, b, gh, gw, self.embed_dim).transpose(0, 1)
+        return normed.mean(dim=(0, 2)), tokens
+
+    def _normed(self, frames: Tensor, moments: list[_BlockMoments] | None) -> Tensor:
+        """The final layer-normed tokens, frame-major (T, B, N, D), fp32."""
         check_frames(frames, self.geometry, self.in_channels, self.num_frames)
         b, t, c, hh, ww = frames.shape
         d = self.embed_dim
@@ -279,7 +291,7 @@ class _FastViViT(nn.Module):
         for index, block in enumerate(self.blocks):
             x = block(x, None if moments is None else moments[index])
         w, bias, eps = self.norm
-        return F.layer_norm(x, (d,), w, bias, eps).mean(dim=(0, 2))
+        return F.layer_norm(x, (d,), w, bias, eps)
 
 
 class _CastEncoder(nn.Module):
@@ -294,6 +306,11 @@ class _CastEncoder(nn.Module):
         """(B, T, C, H, W) -> (B, D) in fp32."""
         out: Tensor = self.encoder(frames.to(self.dtype))
         return out.float()
+
+    def encode_tokens(self, frames: Tensor) -> tuple[Tensor, Tensor]:
+        """The embedding (B, D) and the encoder's per-place features (B, T, gh, gw, C), fp32."""
+        embedding, tokens = self.encoder.encode_tokens(frames.to(self.dtype))  # type: ignore[operator]
+        return embedding.float(), tokens.float()
 
 
 def _fast_encoder(
@@ -365,13 +382,15 @@ class InferenceModel:
         slide_tactile: Tensor | None,
     ) -> Tensor:
         """Frames (B, T, 3, H, W) per sequence (None for an unused modality) -> fused (B, 40), fp32."""
-        work: list[tuple[nn.Module, Tensor]] = []
+        work: list[tuple[nn.Module, Tensor, bool]] = []
         for name, encoder, p, s in (
             ("visual", self.visual, pinch_visual, slide_visual),
             ("tactile", self.tactile, pinch_tactile, slide_tactile),
         ):
             if encoder is not None:
-                work.append((encoder, pinch_and_slide(self.model.spec.modality, name, p, s)))
+                # A concept model's tactile encoder also gives its tokens, for the contact head.
+                tokens = name == "tactile" and self.model.contact_head is not None
+                work.append((encoder, pinch_and_slide(self.model.spec.modality, name, p, s), tokens))
         threads = torch.get_num_threads()
         if self.parallel_encoders and len(work) == 2 and threads >= 2 and self._device_type() == "cpu":
             # bf16 encoders are bound by their many small element-wise ops, which split poorly
@@ -379,20 +398,29 @@ class InferenceModel:
             # (fp32 is matmul-bound and better served by intra-op threads).
             with torch_threads(1):
                 other = self._helper().submit(self._encode, *work[1])
-                embeddings = [self._encode(*work[0]), other.result()]
+                encoded = [self._encode(*work[0]), other.result()]
         else:
-            embeddings = [self._encode(encoder, frames) for encoder, frames in work]
+            encoded = [self._encode(encoder, frames, tokens) for encoder, frames, tokens in work]
+        embeddings = [embedding for embedding, _ in encoded]
+        contact = next((tokens for _, tokens in encoded if tokens is not None), None)
         pinch = [emb[: emb.shape[0] // 2] for emb in embeddings]
         slide = [emb[emb.shape[0] // 2 :] for emb in embeddings]
         with torch.inference_mode():
-            return self.model.head.fuse(pinch + slide)
+            fused = self.model.head.fuse(pinch + slide)
+            logits = None if contact is None else self.model.contact_logits(contact)
+            return self.model.grasp_embedding(fused, logits)
 
-    def _encode(self, encoder: nn.Module, frames: Tensor) -> Tensor:
+    def _encode(
+        self, encoder: nn.Module, frames: Tensor, tokens: bool = False
+    ) -> tuple[Tensor, Tensor | None]:
         # Thread-local modes, so set here (this may run on the helper thread). Our own dtypes
         # decide the precision: an enclosing autocast would only add casts.
         with torch.inference_mode(), torch.autocast(device_type=self._device_type(), enabled=False):
+            if tokens:
+                embedding, per_place = encoder.encode_tokens(frames)  # type: ignore[operator]
+                return embedding, per_place
             out: Tensor = encoder(frames)
-            return out
+            return out, None
 
     def _helper(self) -> ThreadPoolExecutor:
         if self._pool is None:

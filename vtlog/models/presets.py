@@ -11,6 +11,7 @@ from typing import Any, Final, Literal
 
 from vtlog.episode.contract import OUTCOMES, REFERENCE_FRUIT_CLASSES
 from vtlog.models.errors import ModelInputError
+from vtlog.models.input_spec import PAPER_INPUTS, PAPER_PINCH_INDICES, PAPER_SLIDE_INDICES, InputSpec
 
 Family = Literal["timesformer", "vivit", "cnn_lstm"]
 Task = Literal["grasp", "slip"]
@@ -26,16 +27,16 @@ SLIP_CLASS_NAMES: Final[tuple[str, ...]] = ("no_slip", "slip")
 FRUIT_CLASS_NAMES: Final[tuple[str, ...]] = REFERENCE_FRUIT_CLASSES
 
 # Frame selection of the paper: 8 frames every 3rd of a 30-frame recording, 14 from the slip key frame.
-PINCH_FRAME_INDICES: Final[tuple[int, ...]] = tuple(range(0, 22, 3))
-SLIDE_FRAME_INDICES: Final[tuple[int, ...]] = tuple(range(8, 30, 3))
+PINCH_FRAME_INDICES: Final[tuple[int, ...]] = PAPER_PINCH_INDICES
+SLIDE_FRAME_INDICES: Final[tuple[int, ...]] = PAPER_SLIDE_INDICES
 SLIP_FRAME_OFFSETS: Final[tuple[int, ...]] = tuple(range(14))
 
 FUSED_DIM: Final[int] = 40
 THRESHOLD_SPAN: Final[tuple[float, float]] = (4.0, 16.0)
 """The force thresholds (max gel depth, px) the paper's robot chooses among: the default
 candidates 4..16, and the range the interval head's limits are parametrised in."""
-Head = Literal["paper", "interval"]
-HEADS: Final[tuple[Head, ...]] = ("interval", "paper")
+Head = Literal["paper", "interval", "concept"]
+HEADS: Final[tuple[Head, ...]] = ("concept", "interval", "paper")
 """Grasp-outcome heads (vtlog.models.heads); the first is the default for new models."""
 
 
@@ -80,6 +81,13 @@ PRESETS: Final[dict[str, dict[Task, ModelSize]]] = {
 }
 
 
+MAX_FRAMES: Final = 256
+"""The most frames per sequence a spec may declare (the paper reads 8 or 14): a config asking for
+more is refused before anything is allocated for it."""
+MAX_SIDE: Final = 4096
+"""The largest input side (px) a spec may declare."""
+
+
 @dataclass(frozen=True)
 class InputGeometry:
     """Frame and patch size of one modality, both as (width, height) in pixels."""
@@ -89,6 +97,8 @@ class InputGeometry:
 
     def __post_init__(self) -> None:
         (w, h), (pw, ph) = self.image_size, self.patch_size
+        if not (0 < w <= MAX_SIDE and 0 < h <= MAX_SIDE):
+            raise ModelInputError(f"image size {w}x{h} (W x H) must be 1..{MAX_SIDE} px a side")
         if pw <= 0 or ph <= 0 or w % pw or h % ph:
             raise ModelInputError(
                 f"image size {w}x{h} (W x H) is not a whole number of {pw}x{ph} patches; "
@@ -128,6 +138,15 @@ class ModelSpec:
     head: Head = "paper"
     """The grasp-outcome head (vtlog.models.heads); "paper" for the slip task and for every
     checkpoint written before the interval head existed."""
+    inputs: InputSpec = PAPER_INPUTS
+    """How the model reads an episode's frames (vtlog.models.input_spec); version 1, the paper's,
+    for every checkpoint written before the specification existed."""
+    contact_head: bool = False
+    """A per-patch contact read-out on the tactile encoder's tokens (an auxiliary training target:
+    the contact masks computed from the frames, vtlog.gelsight.depth)."""
+    fused_norm: bool = False
+    """The fused embedding standardised (per grasp, a layer norm without parameters) before every
+    head reads it."""
 
     def __post_init__(self) -> None:
         if self.family not in FAMILIES:
@@ -142,14 +161,34 @@ class ModelSpec:
             raise ModelInputError(
                 f"unknown modality {self.modality!r}; choose one of {', '.join(MODALITIES)}"
             )
-        if self.num_frames < 1:
-            raise ModelInputError(f"num_frames must be at least 1, got {self.num_frames}")
+        if not 1 <= self.num_frames <= MAX_FRAMES:
+            raise ModelInputError(f"num_frames must be between 1 and {MAX_FRAMES}, got {self.num_frames}")
         if self.head not in HEADS:
             raise ModelInputError(f"unknown head {self.head!r}; choose one of {', '.join(HEADS)}")
         if self.task != "grasp" and self.head != "paper":
             raise ModelInputError(
                 f"the {self.head} head is a grasp-outcome head; the {self.task} task has none"
             )
+        if self.task != "grasp" and (self.touch_options or self.inputs != PAPER_INPUTS):
+            raise ModelInputError(f"input versions and touch options are for grasp models, not {self.task}")
+        if self.contact_head and not self.uses_tactile:
+            raise ModelInputError(
+                "a contact head reads the tactile encoder: the model needs the tactile modality"
+            )
+        if self.head == "concept" and not (self.contact_head and self.fused_norm):
+            raise ModelInputError(
+                "the concept head reads the contact head's touch and the object head's class: "
+                "it needs contact_head and fused_norm"
+            )
+
+    @property
+    def touch_options(self) -> dict[str, Any]:
+        """The options a model written before them lacks (their non-default values only)."""
+        options: dict[str, Any] = {}
+        for name in ("contact_head", "fused_norm"):
+            if getattr(self, name):
+                options[name] = True
+        return options
 
     @property
     def size(self) -> ModelSize:
@@ -172,6 +211,13 @@ class ModelSpec:
         data = asdict(self)
         if self.head == "paper":
             del data["head"]
+        # Written only where they differ from the paper's, so an older spec reads as it did.
+        for name in ("contact_head", "fused_norm"):
+            del data[name]
+        data.update(self.touch_options)
+        del data["inputs"]
+        if self.inputs != PAPER_INPUTS:
+            data["inputs"] = self.inputs.to_json()
         return data
 
     @classmethod
@@ -192,6 +238,9 @@ class ModelSpec:
             tactile=geometry(data["tactile"]),
             num_frames=int(data["num_frames"]),
             head=data.get("head", "paper"),
+            inputs=InputSpec.from_json(data["inputs"]) if "inputs" in data else PAPER_INPUTS,
+            contact_head=bool(data.get("contact_head", False)),
+            fused_norm=bool(data.get("fused_norm", False)),
         )
 
 

@@ -101,8 +101,7 @@ class TimeSformerEncoder(SequenceEncoder):
             nn.init.trunc_normal_(p, std=0.02)
         # Zero time embedding at start (official TimeSformer), so early training sees space first.
 
-    def encode(self, frames: Tensor, *, return_attention: bool) -> tuple[Tensor, list[BlockAttention] | None]:
-        """The CLS embedding and, if asked, every block's attention weights."""
+    def _run(self, frames: Tensor, return_attention: bool) -> tuple[Tensor, Tensor, list[BlockAttention]]:
         check_frames(frames, self.geometry, self.in_channels, self.num_frames)
         x = self.patch_embed(frames) + self.pos_embed[:, None, 1:] + self.time_embed
         cls = repeat(self.cls_token + self.pos_embed[:, :1], "one n d -> (b one) n d", b=frames.shape[0])
@@ -111,4 +110,15 @@ class TimeSformerEncoder(SequenceEncoder):
             x, cls, weights = block(x, cls, return_attention)
             if weights is not None:
                 attention.append(weights)
+        return x, cls, attention
+
+    def encode(self, frames: Tensor, *, return_attention: bool) -> tuple[Tensor, list[BlockAttention] | None]:
+        """The CLS embedding and, if asked, every block's attention weights."""
+        _, cls, attention = self._run(frames, return_attention)
         return self.norm(cls[:, 0]), (attention if return_attention else None)
+
+    def encode_tokens(self, frames: Tensor) -> tuple[Tensor, Tensor]:
+        """The CLS embedding and the normed output patch tokens (B, T, gh, gw, D)."""
+        x, cls, _ = self._run(frames, False)
+        gw, gh = self.geometry.grid
+        return self.norm(cls[:, 0]), rearrange(self.norm(x), "b t (gh gw) d -> b t gh gw d", gh=gh, gw=gw)

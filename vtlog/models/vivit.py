@@ -99,8 +99,7 @@ class ViViTEncoder(SequenceEncoder):
         for p in (self.pos_embed, self.time_embed):
             nn.init.trunc_normal_(p, std=0.02)
 
-    def encode(self, frames: Tensor, *, return_attention: bool) -> tuple[Tensor, list[BlockAttention] | None]:
-        """The mean-pooled embedding and, if asked, every block's attention weights."""
+    def _tokens(self, frames: Tensor, return_attention: bool) -> tuple[Tensor, list[BlockAttention]]:
         check_frames(frames, self.geometry, self.in_channels, self.num_frames)
         x = self.patch_embed(frames) + self.pos_embed + self.time_embed
         attention: list[BlockAttention] = []
@@ -108,4 +107,15 @@ class ViViTEncoder(SequenceEncoder):
             x, weights = block(x, return_attention)
             if weights is not None:
                 attention.append(weights)
-        return self.norm(x).mean(dim=(1, 2)), (attention if return_attention else None)
+        return self.norm(x), attention
+
+    def encode(self, frames: Tensor, *, return_attention: bool) -> tuple[Tensor, list[BlockAttention] | None]:
+        """The mean-pooled embedding and, if asked, every block's attention weights."""
+        tokens, attention = self._tokens(frames, return_attention)
+        return tokens.mean(dim=(1, 2)), (attention if return_attention else None)
+
+    def encode_tokens(self, frames: Tensor) -> tuple[Tensor, Tensor]:
+        """The mean-pooled embedding and the normed output tokens (B, T, gh, gw, D)."""
+        tokens, _ = self._tokens(frames, False)
+        gw, gh = self.geometry.grid
+        return tokens.mean(dim=(1, 2)), rearrange(tokens, "b t (gh gw) d -> b t gh gw d", gh=gh, gw=gw)

@@ -72,13 +72,17 @@ class FeatureReadout:
             lower, upper, sharpness = (float(v) for v in self.head.interval(self._fused(features))[0])
         return lower, upper, sharpness
 
-    def safe_probability(self, features: Sequence[float], thresholds: np.ndarray) -> np.ndarray:
-        """p(safe) at each threshold for one grasp's features."""
+    def probabilities(self, features: Sequence[float], thresholds: np.ndarray) -> np.ndarray:
+        """p(slip, safe, damage) (K, 3) at each threshold for one grasp's features."""
         with torch.no_grad():
             log_p = self.head.score(
                 self._fused(features), torch.as_tensor(thresholds, dtype=torch.float32)[None]
             )
-        return np.asarray(log_p[0, :, SAFE].exp().numpy(), dtype=np.float64)
+        return np.asarray(log_p[0].exp().numpy(), dtype=np.float64)
+
+    def safe_probability(self, features: Sequence[float], thresholds: np.ndarray) -> np.ndarray:
+        """p(safe) at each threshold for one grasp's features."""
+        return np.asarray(self.probabilities(features, thresholds)[:, SAFE], dtype=np.float64)
 
     def to_json(self) -> dict[str, Any]:
         """Plain JSON (a checkpoint's config keeps it): the weights as lists of floats, which
@@ -114,7 +118,9 @@ def fit_feature_readout(
     if not (len(features) == len(thresholds) == len(outcomes)) or not features:
         raise ValueError("fit_feature_readout needs one feature row, threshold and outcome per grasp")
     table = torch.tensor([list(row) for row in features], dtype=torch.float32)
-    mean, scale = table.mean(0), table.std(0).clamp(min=1e-3)
+    # One grasp has no spread: a unit scale (its std would be NaN, and a NaN readout decides nothing).
+    spread = table.std(0) if table.shape[0] > 1 else torch.ones(table.shape[1])
+    mean, scale = table.mean(0), spread.clamp(min=1e-3)
     recorded = torch.tensor([[float(t)] for t in thresholds])
     labels = torch.tensor(list(outcomes))
     # Seeded without touching the caller's random state: training fits this before its first epoch.

@@ -39,7 +39,7 @@ from vtlog.errors import VtlogError
 from vtlog.executors.choice import LOCAL, ExecutorChoice
 from vtlog.inputs.model_inputs import GraspInputs, inputs_for_model
 from vtlog.models import FAMILIES, GraspOutcomeModel
-from vtlog.models.checkpoint import CheckpointConfig, load_grasp_model
+from vtlog.models.checkpoint import CheckpointConfig, load_grasp_model, readable_checkpoint
 from vtlog.models.errors import CheckpointError
 from vtlog.models.inference import InferenceModel, inference_model, rounding_is_calibrated
 from vtlog.models.precision import PRECISION_REQUESTS, Precision, choose_precision
@@ -52,13 +52,14 @@ from vtlog.replay.rules import (
     DEFAULT_RULE,
     FRAME_RULES,
     LEARNED_MARGIN,
-    RULES,
+    RULE_REQUESTS,
     SAFE,
     Decision,
     blended_rule,
     decide,
     learned_interval_rule,
     most_confident_safe,
+    resolve_rule,
     safe_mask,
     tactile_rule,
     trigger_frame,
@@ -101,6 +102,9 @@ class EpisodeReplay:
     """The tactile readout's features of this episode (vtlog.policies.tactile; None: not recorded)."""
     tactile_safe: list[float] | None = None
     """The tactile readout's p(safe) at each candidate (None: no readout or no features)."""
+    tactile_at_recorded: str | None = None
+    """The outcome the tactile readout predicts at the recorded threshold (None: no readout, no
+    feature or no label)."""
 
     @property
     def outcome_correct(self) -> bool | None:
@@ -161,11 +165,11 @@ def resolve_checkpoint(model: str, checkpoint: str | None = None) -> Path:
     """A checkpoint path from `--checkpoint`, a path given as `--model`, or the most recent
     grasp checkpoint of a model family vtlog trained."""
     if checkpoint:
-        return Path(checkpoint)
+        return readable_checkpoint(checkpoint)
     candidate = Path(model)
     if model not in FAMILIES:
         if candidate.exists():
-            return candidate
+            return readable_checkpoint(candidate)
         raise CheckpointError(
             f"--model {model!r} is neither a model family ({', '.join(FAMILIES)}) nor an existing checkpoint path"
         )
@@ -393,10 +397,13 @@ class Replayer:
         features = tactile_features(episode)
         decisions["tactile"], tactile_safe = self._tactile(features, decisions["blend"])
         label = episode.grasp_label
-        predicted_at_recorded = None
+        predicted_at_recorded = tactile_at_recorded = None
         if label is not None and label.force_threshold > 0:
             recorded = self._rescore(fused, label.force_threshold)
             predicted_at_recorded = contract.OUTCOMES[int(np.argmax(recorded))]
+            if self.tactile_readout is not None and features is not None:
+                at = self.tactile_readout.probabilities(features, np.array([label.force_threshold]))[0]
+                tactile_at_recorded = contract.OUTCOMES[int(np.argmax(at))]
         robot_threshold, robot_decided = _robot_decision(episode)
         replay = EpisodeReplay(
             episode=str(path),
@@ -421,6 +428,7 @@ class Replayer:
             predicted_interval=interval_limits,
             tactile_features=features,
             tactile_safe=None if tactile_safe is None else [float(p) for p in tactile_safe],
+            tactile_at_recorded=tactile_at_recorded,
         )
         if output is not None:
             self._write_copy(episode, replay, output)
@@ -534,15 +542,16 @@ def replay_episodes(
     `precision`: auto (bf16 where the device computes it natively, else fp32), fp32 or bf16. With
     `executor` ray, `jobs` Ray actors (None: one per CPU of the cluster; locally None is one
     process) each load the model once and replay their share; the results are the same as a local run's."""
-    if rule not in RULES:
-        raise ReplayError(f"unknown rule {rule!r}; use one of {', '.join(RULES)}")
+    if rule not in RULE_REQUESTS:
+        raise ReplayError(f"unknown rule {rule!r}; use one of {', '.join(RULE_REQUESTS)}")
     if precision not in PRECISION_REQUESTS:
         raise ReplayError(f"unknown precision {precision!r}; use one of {', '.join(PRECISION_REQUESTS)}")
     choice = choose_precision(precision, device)
-    settings = ReplaySettings(thresholds, rule, margin, choice.precision, overwrite)
     executor.check_available()
     checkpoint_path = resolve_checkpoint(model, checkpoint)
     loaded = load_grasp_model(checkpoint_path, device)  # fail fast, before any work, on a bad checkpoint
+    rule = resolve_rule(rule, loaded[1].spec.head)
+    settings = ReplaySettings(thresholds, rule, margin, choice.precision, overwrite)
     work = replay_jobs(find_episode_files(data), out_dir)
     if copies is not None:
         wanted = {Path(path).resolve() for path in copies}

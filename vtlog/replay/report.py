@@ -221,8 +221,9 @@ def policy_scores(
     }
 
 
-# The baselines the decision rule is set against grasp by grasp (`paired_comparisons`).
-PAIRED_BASELINES = ("fixed", "per_class")
+# The baselines the decision rule is set against grasp by grasp (`paired_comparisons`): the tactile
+# rule (one hand-made number) wherever another rule decided, and the two thresholds a lab would use.
+PAIRED_BASELINES = ("tactile", "fixed", "per_class")
 
 
 def paired_comparisons(
@@ -238,7 +239,7 @@ def paired_comparisons(
     return {
         baseline: compare_paired(choices[result.rule], choices[baseline])
         for baseline in PAIRED_BASELINES
-        if baseline in choices
+        if baseline in choices and baseline != result.rule
     }
 
 

@@ -24,7 +24,8 @@
   (measured in docs/experiments.md: above the fixed threshold and level with or above the table
   on the seen fruits at 48, 70 and 96 grasps, where the interval rule alone was not). It needs an
   object head and the table; a checkpoint without them gets the interval rule's choice.
-- `tactile` (the default): the candidate where the tactile readout's p(safe) peaks. The readout
+- `tactile` (the default for checkpoints without the concept head): the candidate where the
+  tactile readout's p(safe) peaks. The readout
   (vtlog.policies.tactile) is the interval fitted at training time to the training labels as a
   function of the largest GelSight contact patch of the pinch, which grows with the object's
   stiffness and size, so it tells apart instances of one class (ripeness) and needs no class (an
@@ -32,6 +33,12 @@
   interval does not learn that from pixels (docs/experiments.md). An episode without a pinch
   with GelSight frames, or a checkpoint without the readout, gets the blend rule's choice, and
   the reason says so.
+
+`auto`, what replay uses unless asked: the network's own rule, `interval`, for a checkpoint with
+the concept head (the network reads touch and the object itself, and its interval beat the tactile
+rule in `vtlog bench learn`, docs/experiments.md), and `tactile` for every other checkpoint (their
+decisions as before). Every report keeps the tactile rule, the fixed threshold and the per-class
+table beside the rule that decided.
 """
 
 from __future__ import annotations
@@ -49,7 +56,26 @@ Rule = Literal["paper", "interval", "blend", "tactile"]
 RULES: tuple[Rule, ...] = ("paper", "interval", "blend", "tactile")
 FRAME_RULES: tuple[Rule, ...] = ("paper", "interval")
 """The rules that need nothing but the per-candidate probabilities (`decide`)."""
-DEFAULT_RULE: Rule = "tactile"
+AUTO = "auto"
+RULE_REQUESTS: tuple[str, ...] = (AUTO, *RULES)
+"""What --rule takes: a rule, or `auto` (`resolve_rule`)."""
+DEFAULT_RULE = AUTO
+NETWORK_RULE: Rule = "interval"
+"""The rule `auto` picks for a checkpoint whose network reads touch (the concept head)."""
+FALLBACK_RULE: Rule = "tactile"
+"""The rule `auto` picks for every other checkpoint (the default before the concept head)."""
+
+
+def resolve_rule(rule: str, head: str) -> Rule:
+    """The rule a request means for a checkpoint with grasp-outcome head `head` (`auto`: the
+    network's interval for the concept head, else the tactile rule)."""
+    if rule == AUTO:
+        return NETWORK_RULE if head == "concept" else FALLBACK_RULE
+    if rule not in RULES:
+        raise ReplayError(f"unknown decision rule {rule!r}; use one of {', '.join(RULE_REQUESTS)}")
+    return rule  # type: ignore[return-value]
+
+
 DEFAULT_MARGIN = 0.5
 """The interval rule on per-candidate probabilities (the paper's head) declines a safe run
 whose mean p(safe) is below this."""

@@ -20,8 +20,10 @@ import torch
 from torch.utils.data import Dataset
 
 from vtlog.episode import Episode, contract, find_episode_files, read_manifest
+from vtlog.inputs.contact_targets import contact_shares
 from vtlog.inputs.frames import SLIP_SIZE, SLIP_WINDOW, load_slip_sequences
-from vtlog.inputs.model_inputs import SEQUENCE_NAMES, read_grasp_inputs
+from vtlog.inputs.model_inputs import modality_of, read_grasp_inputs
+from vtlog.models.input_spec import PAPER_INPUTS, InputSpec
 from vtlog.models.presets import (
     PINCH_FRAME_INDICES,
     SLIDE_FRAME_INDICES,
@@ -229,7 +231,13 @@ def fill_cache(dataset: _EpisodeDataset, jobs: int) -> int:
 class GraspDataset(_EpisodeDataset):
     """Grasp episodes -> dict(pinch_visual, pinch_tactile, slide_visual, slide_tactile: uint8
     (8, 3, H, W); threshold: float32; outcome: int64 (0 slip, 1 safe, 2 damage);
-    object_class: int64 index into `object_classes`, -1 for a class not in it)."""
+    object_class: int64 index into `object_classes`, -1 for a class not in it).
+
+    `inputs` is the model's input specification (which frames; a version 2 model also gets the
+    no-contact frame as `reference`, (3, H, W) uint8). `touch_targets` (the concept recipe's
+    training) adds each sequence's jitter partners (`<name>_partners`, the frame beside each
+    selected one) and the contact head's targets (`<tactile name>_contact` and
+    `<tactile name>_partners_contact`, (8, gh, gw) float32 per patch of `tactile_grid`)."""
 
     task: Task = "grasp"
     class_names: tuple[str, ...] = tuple(contract.OUTCOMES)
@@ -243,18 +251,50 @@ class GraspDataset(_EpisodeDataset):
         cache: FrameCache | str | Path | None = None,
         visual_size: tuple[int, int] = VISUAL_GEOMETRY.image_size,
         tactile_size: tuple[int, int] = TACTILE_GRASP_GEOMETRY.image_size,
+        inputs: InputSpec = PAPER_INPUTS,
+        touch_targets: bool = False,
+        tactile_grid: tuple[int, int] = TACTILE_GRASP_GEOMETRY.grid,
     ) -> None:
         super().__init__(records, cache)
         self.object_classes = tuple(object_classes)
         self.visual_size = visual_size
         self.tactile_size = tactile_size
+        self.inputs = inputs
+        self.touch_targets = touch_targets
+        self.tactile_grid = tactile_grid
 
     def _selection(self) -> str:
-        return f"grasp:{list(PINCH_FRAME_INDICES)}:{list(SLIDE_FRAME_INDICES)}:{self.visual_size}:{self.tactile_size}"
+        if self.inputs == PAPER_INPUTS and not self.touch_targets:  # the key every older cache entry has
+            return f"grasp:{list(PINCH_FRAME_INDICES)}:{list(SLIDE_FRAME_INDICES)}:{self.visual_size}:{self.tactile_size}"
+        return (
+            f"grasp:{self.inputs.to_json()}:{self.visual_size}:{self.tactile_size}:"
+            f"touch_targets={self.touch_targets}:{self.tactile_grid}"
+        )
 
     def _decode(self, episode: Episode) -> dict[str, np.ndarray]:
-        inputs = read_grasp_inputs(episode, visual_size=self.visual_size, tactile_size=self.tactile_size)
-        return inputs.model_arrays()
+        inputs = read_grasp_inputs(
+            episode,
+            visual_size=self.visual_size,
+            tactile_size=self.tactile_size,
+            inputs=self.inputs,
+            partners=self.touch_targets,
+        )
+        arrays = inputs.model_arrays()
+        if self.touch_targets:
+            if inputs.reference is None:
+                raise DatasetError(
+                    "contact targets need a model that reads the no-contact frame", path=episode.path
+                )
+            for name, sequence in inputs.sequences.items():
+                if modality_of(name) != "tactile" or sequence.partners is None:
+                    continue
+                arrays[f"{name}_contact"] = contact_shares(
+                    inputs.reference, sequence.frames, self.tactile_grid
+                )
+                arrays[f"{name}_partners_contact"] = contact_shares(
+                    inputs.reference, sequence.partners, self.tactile_grid
+                )
+        return arrays
 
     def object_index(self, name: str) -> int:
         """Index of an object class in `object_classes`, -1 when absent."""
@@ -263,7 +303,7 @@ class GraspDataset(_EpisodeDataset):
     def __getitem__(self, index: int) -> dict[str, torch.Tensor]:
         record = self.records[index]
         arrays = self.arrays(index)
-        sample = {name: _as_tensor(arrays[name]) for name in SEQUENCE_NAMES}
+        sample = {name: _as_tensor(value) for name, value in arrays.items()}
         assert record.outcome is not None and record.force_threshold is not None
         sample["threshold"] = torch.tensor(record.force_threshold, dtype=torch.float32)
         sample["outcome"] = torch.tensor(record.outcome, dtype=torch.int64)
@@ -287,8 +327,9 @@ class FruitDataset(GraspDataset):
         *,
         object_classes: Sequence[str],
         cache: FrameCache | str | Path | None = None,
+        inputs: InputSpec = PAPER_INPUTS,
     ) -> None:
-        super().__init__(records, object_classes=object_classes, cache=cache)
+        super().__init__(records, object_classes=object_classes, cache=cache, inputs=inputs)
         self.class_names = self.object_classes
 
     def labels(self) -> list[int]:
@@ -343,12 +384,17 @@ def build_dataset(
     *,
     object_classes: Sequence[str] = (),
     cache: FrameCache | str | Path | None = None,
+    inputs: InputSpec = PAPER_INPUTS,
+    touch_targets: bool = False,
 ) -> GraspDataset | SlipDataset:
-    """The dataset class of a task over the given records."""
+    """The dataset class of a task over the given records (`inputs`, `touch_targets`: a grasp
+    model's input specification and whether its training reads contact targets)."""
     if task == "grasp":
-        return GraspDataset(records, object_classes=object_classes, cache=cache)
+        return GraspDataset(
+            records, object_classes=object_classes, cache=cache, inputs=inputs, touch_targets=touch_targets
+        )
     if task == "fruit":
-        return FruitDataset(records, object_classes=object_classes, cache=cache)
+        return FruitDataset(records, object_classes=object_classes, cache=cache, inputs=inputs)
     if task == "slip":
         return SlipDataset(records, cache=cache)
     raise DatasetError(f"unknown task {task!r}; choose one of {', '.join(TASKS)}")

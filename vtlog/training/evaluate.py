@@ -17,6 +17,7 @@ from torch.utils.data import DataLoader
 
 from vtlog.atomic import write_text_atomic
 from vtlog.errors import VtlogError
+from vtlog.inputs.model_inputs import batch_tensor, modality_of
 from vtlog.models.checkpoint import CONFIG_NAME, Model, load_checkpoint, read_checkpoint_config
 from vtlog.models.errors import CheckpointError
 from vtlog.models.grasp_model import GraspOutcomeModel
@@ -91,11 +92,20 @@ def scores(
 
 
 def batch_inputs(model: Model, batch: dict[str, Tensor], device: torch.device) -> list[Tensor | None]:
-    """The float inputs a model takes from a collated batch (None for an unused modality)."""
+    """The float inputs a model takes from a collated batch (None for an unused modality): raw
+    pixels, or the tactile change from the batch's no-contact frames (`reference`) for a model
+    that reads one (`vtlog.inputs.model_inputs.batch_tensor`)."""
     spec = model.spec
+    reference = batch.get("reference")
 
     def seq(name: str, used: bool) -> Tensor | None:
-        return batch[name].to(device, non_blocking=True).float() if used else None
+        if not used:
+            return None
+        frames = batch[name].to(device, non_blocking=True)
+        if spec.task != "grasp":
+            return frames.float()
+        base = None if reference is None else reference.to(device, non_blocking=True)
+        return batch_tensor(frames, modality_of(name), spec.inputs, base)
 
     if spec.task == "grasp":
         return [
@@ -196,7 +206,9 @@ def evaluate_checkpoint(
         records, split_name = _test_records(training, data, task, split)
     object_classes = tuple(training.get("object_classes") or config.object_class_names or ())
     cache = FrameCache(cache_dir or default_cache_dir())
-    dataset = build_dataset(task, records, object_classes=object_classes, cache=cache)
+    dataset = build_dataset(
+        task, records, object_classes=object_classes, cache=cache, inputs=config.spec.inputs
+    )
     if task == "fruit":
         # Object classes the head never saw cannot be scored as a classification.
         dataset.records = [r for r in dataset.records if r.object_class in object_classes]

@@ -48,9 +48,18 @@ class TrainingState:
     optimizer: dict[str, Any]
     generator: Tensor
     head: dict[str, Tensor]
+    best_score: float | None = None
+    """What chose `best` where it is not the validation accuracy (the concept recipe: minus its
+    validation concept loss)."""
+    stopped: bool = False
+    """Training stopped early after this epoch (no better validation for the patience)."""
+    augmentation: Tensor | None = None
+    """The concept recipe's augmentation generator (vtlog.training.concepts), where it has one."""
 
     def to_bytes(self) -> bytes:
         tensors: dict[str, Tensor] = {"generator": self.generator.clone()}
+        if self.augmentation is not None:
+            tensors["augmentation"] = self.augmentation.clone()
         groups = self.optimizer["param_groups"]
         for index, values in self.optimizer["state"].items():
             for name, value in values.items():
@@ -65,6 +74,10 @@ class TrainingState:
             "history": self.history,
             "param_groups": groups,
         }
+        if self.best_score is not None:
+            facts["best_score"] = self.best_score
+        if self.stopped:
+            facts["stopped"] = True
         return save(tensors, metadata={"vtlog": json.dumps(facts, sort_keys=True)})
 
     @classmethod
@@ -93,6 +106,9 @@ class TrainingState:
             optimizer={"state": state, "param_groups": facts["param_groups"]},
             generator=tensors["generator"],
             head=head,
+            best_score=None if facts.get("best_score") is None else float(facts["best_score"]),
+            augmentation=tensors.get("augmentation"),
+            stopped=bool(facts.get("stopped", False)),
         )
 
 

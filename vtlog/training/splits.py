@@ -6,7 +6,9 @@ Split texts (`--split`):
 - `random:K` K random object-level splits (Li et al. slip detection): per split about 20% of
   the objects are test objects and 10% validation objects, never seen in training.
 - `ratio:A:B` a random episode-level split A:B into train and test (the banana set's 7:1);
-  the test part also serves as the validation set. `ratio:A:B:C` gives train:val:test.
+  the validation set is 1 in 8 of the training part, so nothing is chosen on the test grasps
+  (before 2026-12-25 the test part also served as the validation set). `ratio:A:B:C` gives
+  train:val:test.
 Every split is a pure function of the records and the seed.
 """
 
@@ -136,14 +138,22 @@ def make_splits(records: Sequence[EpisodeRecord], spec: SplitSpec | str, seed: i
     if n < len(parts):
         raise SplitError(f"split {spec.text!r}: {n} episodes cannot fill {len(parts)} parts")
     n_test = max(1, round(n * parts[-1] / total))
-    n_val = max(1, round(n * parts[1] / total)) if len(parts) == 3 and parts[1] else 0
-    n_train = n - n_test - n_val
-    if n_train < 1:
-        raise SplitError(f"split {spec.text!r}: {n} episodes leave none for training")
-    train = shuffled_records[:n_train]
-    val = shuffled_records[n_train : n_train + n_val]
-    test = shuffled_records[n_train + n_val :]
-    return [Split(spec.text, train=train, val=val or test, test=test)]
+    if len(parts) == 3:
+        n_val = max(1, round(n * parts[1] / total)) if parts[1] else 0
+        n_train = n - n_test - n_val
+        if n_train < 1:
+            raise SplitError(f"split {spec.text!r}: {n} episodes leave none for training")
+        train = shuffled_records[:n_train]
+        val = shuffled_records[n_train : n_train + n_val]
+        test = shuffled_records[n_train + n_val :]
+        return [Split(spec.text, train=train, val=val or test, test=test)]
+    # train:test: the validation grasps are the training part's last eighth (the test part is
+    # the same grasps as before this split had a validation part of its own).
+    seen = shuffled_records[: n - n_test]
+    if len(seen) < 2:
+        raise SplitError(f"split {spec.text!r}: {n} episodes leave too few for training and validation")
+    n_val = min(max(1, round(len(seen) * HOLDOUT_VALIDATION_SHARE)), len(seen) - 1)
+    return [Split(spec.text, train=seen[:-n_val], val=seen[-n_val:], test=shuffled_records[n - n_test :])]
 
 
 __all__ = ["DEFAULT_SPLIT", "Split", "SplitError", "SplitSpec", "make_splits", "parse_split"]

@@ -1,7 +1,7 @@
 """Training: grasp outcome, slip detection and the fruit classifier, as the paper trains them.
 
-Adam with cross-entropy; validation every epoch; `RUN/best` (highest validation accuracy)
-and `RUN/last` checkpoints whose config carries the training facts (task, split, class
+Adam with cross-entropy; validation every epoch; `RUN/best` (highest validation accuracy; for
+the concept recipe the lowest validation concept loss) and `RUN/last` checkpoints whose config carries the training facts (task, split, class
 names, test episodes, data folder); `RUN/metrics.csv` and `RUN/metrics.png` with loss,
 accuracy and seconds per epoch. K random splits train one model per split under
 `RUN/split_k/`. The fruit task trains only the object-class head on the fused embedding of
@@ -11,6 +11,12 @@ step, at a fraction of the cost).
 
 Default learning rate: 5e-5 for the paper presets (the paper's value); 1e-3 for the small and
 tiny presets, which have few layers and learn too slowly at 5e-5 for a short CPU run.
+
+New grasp models have the concept head and train with the concept recipe
+(`vtlog.training.concepts`): the encoders learn touch (a contact head on the frames' own contact
+masks) and the object's class, with weight decay, augmentation and early stopping on the inner
+validation grasps; then the outcome head is fitted on those concepts. `--head interval` or
+`--head paper` trains the fused-embedding heads as before.
 
 CPU speed: `train` raises glibc's malloc thresholds (`vtlog.runtime.tune_allocator`) so the
 large input batches are not page-faulted in again every step, and runs torch with
@@ -23,6 +29,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import math
 import random
 import time
 from collections.abc import Callable, Iterator, Sequence
@@ -43,11 +50,19 @@ from vtlog.episode.reader import Episode
 from vtlog.errors import OverwriteError
 from vtlog.executors.choice import LOCAL, ExecutorChoice
 from vtlog.models.attention import PIXEL_SCALE
-from vtlog.models.checkpoint import Model, checkpoint_config, load_checkpoint, load_weights, save_checkpoint
+from vtlog.models.checkpoint import (
+    Model,
+    checkpoint_config,
+    load_checkpoint,
+    load_weights,
+    read_checkpoint_config,
+    save_checkpoint,
+)
 from vtlog.models.errors import CheckpointError
 from vtlog.models.grasp_model import GraspOutcomeModel
-from vtlog.models.heads import IntervalOutcomeHead
-from vtlog.models.presets import FAMILIES, HEADS, MODALITIES, PRESET_NAMES, default_spec
+from vtlog.models.heads import ConceptOutcomeHead, IntervalOutcomeHead
+from vtlog.models.input_spec import TOUCH_INPUTS
+from vtlog.models.presets import FAMILIES, HEADS, MODALITIES, PRESET_NAMES, ModelSpec, default_spec
 from vtlog.models.slip_model import SlipDetectionModel
 from vtlog.policies.baselines import Baselines, LabelledGrasp, learn_baselines
 from vtlog.policies.feature_readout import FeatureReadout
@@ -55,6 +70,15 @@ from vtlog.policies.tactile import MIN_TACTILE_LABELS, fit_tactile_readout, tact
 from vtlog.replay.rules import parse_thresholds
 from vtlog.runtime import default_threads, forked_map, require_device, torch_threads, tune_allocator
 from vtlog.training.cache import FrameCache, default_cache_dir
+from vtlog.training.concepts import (
+    PATIENCE,
+    WEIGHT_DECAY,
+    ConceptSettings,
+    concept_step,
+    fit_concept_head,
+    is_concept_model,
+    trainable_in_stage_one,
+)
 from vtlog.training.datasets import (
     EpisodeRecord,
     GraspDataset,
@@ -79,6 +103,10 @@ outcome alone, and the head then cannot tell a plum from an apple (docs/experime
 
 PAPER_LR = 5e-5
 SMALL_LR = 1e-3
+DEFAULT_EPOCHS = 10
+CONCEPT_EPOCHS = 40
+"""`vtlog train`'s epochs for the concept head, at most: it stops once its validation concept loss
+has not fallen for `PATIENCE` epochs (vtlog.training.concepts)."""
 DEFAULT_BATCH = {"grasp": 4, "slip": 6, "fruit": 16}  # the paper's batch sizes (fruit: head only)
 MODALITY_ALIASES = {
     "both": "visual_tactile",
@@ -101,7 +129,7 @@ class TrainConfig:
     split: str | None = None
     init_from: Path | None = None
     freeze_encoders: bool = False
-    epochs: int = 10
+    epochs: int = DEFAULT_EPOCHS
     batch_size: int | None = None
     lr: float | None = None
     seed: int = 0
@@ -124,6 +152,10 @@ class TrainConfig:
     object_loss: float | None = (
         None  # grasp task: auxiliary object-class loss weight; None: object_loss_weight
     )
+    contact_loss: float | None = None  # concept recipe: the contact head's loss weight (None: 1.0)
+    weight_decay: float | None = None  # None: the concept recipe's 0.05 (AdamW), else none (Adam)
+    patience: int | None = None  # early stopping; None: the concept recipe's 8, else every epoch runs
+    augment: bool = True  # the concept recipe's physics-keeping augmentation (vtlog.training.concepts)
 
 
 @dataclass(frozen=True)
@@ -169,6 +201,8 @@ class SplitResult:
     best_epoch: int = 0
     best_val_accuracy: float = 0.0
     test: EvalResult | None = None
+    best_score: float | None = None  # the concept recipe: minus the best validation concept loss
+    stopped_early: bool = False
 
 
 @dataclass
@@ -216,6 +250,12 @@ def _check(config: TrainConfig) -> None:
         raise TrainingError(f"unknown preset {config.preset!r}; choose one of {', '.join(PRESET_NAMES)}")
     if config.epochs < 1:
         raise TrainingError(f"epochs must be at least 1, got {config.epochs}")
+    if config.patience is not None and config.patience < 1:
+        raise TrainingError(f"--patience must be at least 1 epoch, got {config.patience}")
+    if config.weight_decay is not None and not 0 <= config.weight_decay < 10:
+        raise TrainingError(f"--weight-decay must be in [0, 10), got {config.weight_decay}")
+    if config.contact_loss is not None and config.contact_loss < 0:
+        raise TrainingError(f"--contact-loss is a non-negative weight, got {config.contact_loss}")
     if config.threads is not None and config.threads < 1:
         raise TrainingError(f"threads must be at least 1, got {config.threads}")
     if config.task == "fruit" and config.init_from is None:
@@ -290,12 +330,17 @@ def set_input_centres(
 
 
 def start_interval_head(model: Model, training_info: dict[str, Any]) -> None:
-    """A fresh interval head starts at the interval fitted to the training labels without
-    frames (the fixed baseline's, in `training_info["baselines"]`); other heads are left alone."""
+    """A fresh interval head (or a concept head's readout, until it is fitted) starts at the
+    interval fitted to the training labels without frames (the fixed baseline's, in
+    `training_info["baselines"]`); other heads are left alone."""
     head = getattr(model, "head", None)
-    if isinstance(head, IntervalOutcomeHead) and "baselines" in training_info:
-        fit = training_info["baselines"]["fixed_fit"]
+    if "baselines" not in training_info:
+        return
+    fit = training_info["baselines"]["fixed_fit"]
+    if isinstance(head, IntervalOutcomeHead):
         head.start_at(fit["lower"], fit["upper"], fit["sharpness"])
+    elif isinstance(head, ConceptOutcomeHead):
+        head.concepts.readout.start_at(fit["lower"], fit["upper"], fit["sharpness"])
 
 
 def _build_model(config: TrainConfig, object_classes: tuple[str, ...]) -> tuple[Model, dict[str, Any]]:
@@ -333,13 +378,35 @@ def _build_model(config: TrainConfig, object_classes: tuple[str, ...]) -> tuple[
             model = fruit_model
         return model, {"init_from": str(config.init_from), "preset": spec.preset}
     preset = config.preset or "small"
+    spec = fresh_spec(config)
+    model = GraspOutcomeModel(spec, object_classes) if spec.task == "grasp" else SlipDetectionModel(spec)
+    return model, {"init_from": None, "preset": preset}
+
+
+def fresh_spec(config: TrainConfig) -> ModelSpec:
+    """The spec of the model a run trains from scratch: the concept head (touch inputs, a contact
+    head, a standardised fused embedding) for a grasp model that reads the GelSight, unless
+    `--head` asks for another; the interval head for a camera-only one."""
     modality = normalise_modality(config.modality or "visual_tactile")
     task = "slip" if config.task == "slip" else "grasp"
-    spec = default_spec(config.family, preset, task, modality)  # type: ignore[arg-type]
-    if task == "grasp":
-        spec = replace(spec, head=config.head or HEADS[0])  # type: ignore[arg-type]
-    model = GraspOutcomeModel(spec, object_classes) if task == "grasp" else SlipDetectionModel(spec)
-    return model, {"init_from": None, "preset": preset}
+    spec = default_spec(config.family, config.preset or "small", task, modality)  # type: ignore[arg-type]
+    if task != "grasp":
+        return spec
+    head = config.head or (HEADS[0] if spec.uses_tactile else "interval")
+    if head == "concept":
+        if not spec.uses_tactile:
+            raise TrainingError(
+                "the concept head reads touch: train --modality both or tactile, or pass --head interval"
+            )
+        return replace(spec, head="concept", inputs=TOUCH_INPUTS, contact_head=True, fused_norm=True)
+    return replace(spec, head=head)  # type: ignore[arg-type]
+
+
+def planned_spec(config: TrainConfig) -> ModelSpec:
+    """The spec of the model a run trains: its --init-from checkpoint's, or `fresh_spec`."""
+    if config.init_from is not None:
+        return read_checkpoint_config(config.init_from).spec
+    return fresh_spec(config)
 
 
 # metrics.png is redrawn at most this often while training (a plot costs about a second, more
@@ -391,7 +458,7 @@ def _embedding_set(
     targets: list[Tensor] = []
     with torch.no_grad():
         for batch in loader:
-            embeddings.append(model.embed(*batch_inputs(model, batch, device)).cpu())
+            embeddings.append(model.fused_part(model.embed(*batch_inputs(model, batch, device))).cpu())
             targets.append(batch["object_class"])
     return TensorDataset(torch.cat(embeddings), torch.cat(targets))
 
@@ -431,6 +498,15 @@ Step = Callable[[dict[str, Tensor] | list[Tensor]], tuple[Tensor, ...]]
 """A batch -> (logits, targets[, an auxiliary loss added to the training loss])."""
 
 
+@dataclass(frozen=True)
+class EpochPass:
+    """One pass over a loader: the task's mean loss and accuracy, and the auxiliary losses' mean."""
+
+    loss: float
+    accuracy: float
+    auxiliary: float = 0.0
+
+
 def _run_epoch(
     loader: DataLoader[Any],
     step: Step,
@@ -438,28 +514,36 @@ def _run_epoch(
     description: str,
     progress: bool,
     total: Callable[[list[float]], list[float]] | None = None,
-) -> tuple[float, float]:
-    """One pass; returns (mean loss, accuracy). Trains when an optimiser is given. `total`: sums
-    (loss, correct, seen) over the ranks of a data-parallel run, each of which saw a share."""
-    loss_sum, correct, seen = 0.0, 0, 0
+    loss_weight: float = 1.0,
+) -> EpochPass:
+    """One pass; trains when an optimiser is given. `total`: sums (loss, correct, seen, auxiliary)
+    over the ranks of a data-parallel run, each of which saw a share. `loss_weight` scales the
+    task's loss in what is trained (the concept recipe's object-class weight)."""
+    loss_sum, correct, seen, auxiliary_sum = 0.0, 0, 0, 0.0
     bar = tqdm(loader, desc=description, disable=not progress, leave=False, unit="batch")
     for batch in bar:
         with torch.set_grad_enabled(optimiser is not None):
             logits, target, *auxiliary = step(batch)
-            loss = nn.functional.cross_entropy(logits, target)
+            # A batch may hold no sample of the task (the concept recipe's unknown object classes).
+            loss = nn.functional.cross_entropy(logits, target) if target.shape[0] else logits.sum() * 0.0
+            extra = sum(auxiliary)
         if optimiser is not None:
             optimiser.zero_grad(set_to_none=True)
-            (loss + sum(auxiliary)).backward()  # the metrics report the task's own loss
+            (loss_weight * loss + extra).backward()  # the metrics report the task's own loss
             optimiser.step()
         n = int(target.shape[0])
         loss_sum += float(loss.detach()) * n
+        auxiliary_sum += float(extra.detach() if isinstance(extra, Tensor) else extra) * n
         correct += int((logits.argmax(dim=1) == target).sum())
         seen += n
-        bar.set_postfix(loss=f"{loss_sum / seen:.3f}", acc=f"{correct / seen:.3f}")
+        bar.set_postfix(loss=f"{loss_sum / max(seen, 1):.3f}", acc=f"{correct / max(seen, 1):.3f}")
     if total is not None:
-        loss_sum, correct_sum, seen_sum = total([loss_sum, float(correct), float(seen)])
-        return loss_sum / max(1.0, seen_sum), correct_sum / max(1.0, seen_sum)
-    return loss_sum / max(1, seen), correct / max(1, seen)
+        loss_sum, correct_sum, seen_sum, auxiliary_sum = total(
+            [loss_sum, float(correct), float(seen), auxiliary_sum]
+        )
+        count = max(1.0, seen_sum)
+        return EpochPass(loss_sum / count, correct_sum / count, auxiliary_sum / count)
+    return EpochPass(loss_sum / max(1, seen), correct / max(1, seen), auxiliary_sum / max(1, seen))
 
 
 def _relative(record: EpisodeRecord, data_dir: Path) -> str:
@@ -478,12 +562,17 @@ class _Learner:
     optimiser: torch.optim.Optimizer
     standardised: tuple[Tensor, Tensor] | None = None
     sampler: DistributedSampler[Any] | None = None  # a data-parallel rank's share, reshuffled every epoch
+    loss_weight: float = 1.0  # the task loss's weight in what is trained (the concept recipe's object loss)
+    augmentation: torch.Generator | None = (
+        None  # the concept recipe's augmentation draws (saved for a resume)
+    )
 
 
 def _split_datasets(
-    config: TrainConfig, split: Split, object_classes: tuple[str, ...], cache: FrameCache
+    config: TrainConfig, split: Split, object_classes: tuple[str, ...], cache: FrameCache, spec: ModelSpec
 ) -> tuple[Split, dict[str, GraspDataset | SlipDataset]]:
-    """The split's train/val/test datasets (the fruit task keeps only the classes its head knows)."""
+    """The split's train/val/test datasets (the fruit task keeps only the classes its head knows),
+    reading the frames the model `spec` reads (and the concept recipe's training targets)."""
     if config.task == "fruit":
         parts = [
             [r for r in part if r.object_class in object_classes]
@@ -491,7 +580,7 @@ def _split_datasets(
         ]
         split = Split(split.name, parts[0], parts[1], parts[2])
     datasets = {
-        name: build_dataset(config.task, records, object_classes=object_classes, cache=cache)
+        name: _dataset(config, records, object_classes, cache, spec)
         for name, records in (("train", split.train), ("val", split.val), ("test", split.test))
     }
     if not split.train or not split.val:
@@ -501,6 +590,17 @@ def _split_datasets(
             path=config.data_dir,
         )
     return split, datasets
+
+
+def _dataset(
+    config: TrainConfig, records: Sequence[EpisodeRecord], object_classes: tuple[str, ...], cache: FrameCache,
+    spec: ModelSpec,
+) -> GraspDataset | SlipDataset:  # fmt: skip
+    """A dataset of `records` as the run's model reads them (one cache selection for all parts)."""
+    return build_dataset(
+        config.task, records, object_classes=object_classes, cache=cache,
+        inputs=spec.inputs, touch_targets=spec.contact_head and config.task == "grasp",
+    )  # fmt: skip
 
 
 def _fruit_head_learner(
@@ -581,6 +681,10 @@ def _model_learner(
     task, label_key = config.task, datasets["train"].label_key
 
     object_weight = object_loss_weight(config, model)
+    if isinstance(model, GraspOutcomeModel) and is_concept_model(model) and task == "grasp":
+        return _concept_learner(
+            config, model, train_loader, val_loader, device, lr, generator, sampler, forward
+        )
 
     def step(batch: Any) -> tuple[Tensor, ...]:
         target = batch[label_key].to(device)
@@ -594,7 +698,50 @@ def _model_learner(
         return model_logits(model, task, batch, device, forward=forward), target
 
     trainable = [p for p in model.parameters() if p.requires_grad]
-    return _Learner(train_loader, val_loader, step, torch.optim.Adam(trainable, lr=lr), sampler=sampler)
+    decay = config.weight_decay or 0.0
+    optimiser: torch.optim.Optimizer = (
+        torch.optim.AdamW(trainable, lr=lr, weight_decay=decay)
+        if decay
+        else torch.optim.Adam(trainable, lr=lr)
+    )
+    return _Learner(train_loader, val_loader, step, optimiser, sampler=sampler)
+
+
+def _concept_learner(
+    config: TrainConfig,
+    model: GraspOutcomeModel,
+    train_loader: DataLoader[Any],
+    val_loader: DataLoader[Any],
+    device: torch.device,
+    lr: float,
+    generator: torch.Generator,
+    sampler: DistributedSampler[Any] | None,
+    forward: nn.Module,
+) -> _Learner:
+    """Stage 1 of the concept recipe (vtlog.training.concepts): the object-class logits and targets
+    as the task the metrics report, the contact loss as the auxiliary one; AdamW."""
+    settings = ConceptSettings(
+        contact_loss=1.0 if config.contact_loss is None else config.contact_loss,
+        object_loss=1.0 if config.object_loss is None else config.object_loss,
+        augment=config.augment,
+    )
+    # Its own stream of augmentation draws, so the data order does not depend on them.
+    augmentation = torch.Generator().manual_seed(int(torch.randint(2**31 - 1, (1,), generator=generator)))
+
+    def step(batch: Any) -> tuple[Tensor, ...]:
+        training = torch.is_grad_enabled()
+        return concept_step(
+            model, batch, device, settings, augmentation if training and settings.augment else None
+        )
+
+    decay = WEIGHT_DECAY if config.weight_decay is None else config.weight_decay
+    trainable = [p for p in trainable_in_stage_one(model) if p.requires_grad]
+    optimiser = torch.optim.AdamW(trainable, lr=lr, weight_decay=decay)
+    del forward  # data-parallel training of the concept recipe runs the model's own forward per rank
+    return _Learner(
+        train_loader, val_loader, step, optimiser, sampler=sampler, loss_weight=settings.object_loss,
+        augmentation=augmentation,
+    )  # fmt: skip
 
 
 def object_loss_weight(config: TrainConfig, model: Model) -> float:
@@ -605,7 +752,11 @@ def object_loss_weight(config: TrainConfig, model: Model) -> float:
         return 0.0
     if config.object_loss is not None:
         return config.object_loss
-    return OBJECT_LOSS if isinstance(getattr(model, "head", None), IntervalOutcomeHead) else 0.0
+    return (
+        OBJECT_LOSS
+        if isinstance(getattr(model, "head", None), IntervalOutcomeHead | ConceptOutcomeHead)
+        else 0.0
+    )
 
 
 def _training_info(
@@ -727,6 +878,9 @@ def _training_state(
         optimizer=learner.optimiser.state_dict(),
         generator=generator.get_state(),
         head=dict(head.state_dict()) if trains_head_only and head is not None else {},
+        best_score=result.best_score,
+        stopped=result.stopped_early,
+        augmentation=None if learner.augmentation is None else learner.augmentation.get_state(),
     )
 
 
@@ -743,47 +897,101 @@ def _train_epochs(
     parallel: DataParallel | None = None,
 ) -> None:
     """Train and validate every epoch from `first_epoch`; save `best` (highest validation
-    accuracy) and `last` with the training state a resumed run continues from. Data-parallel,
+    accuracy; the concept recipe: lowest validation concept loss, its outcome head fitted then)
+    and `last` with the training state a resumed run continues from. With a patience, stop once
+    that many epochs brought no better `best` (the concept recipe's default). Data-parallel,
     every rank validates on the whole validation set and only rank 0 writes."""
     name = result.name
     writes = parallel is None or parallel.writes
+    concept = is_concept_model(model) and config.task == "grasp"
+    patience = config.patience if config.patience is not None else (PATIENCE if concept else None)
     best_accuracy = result.best_val_accuracy if first_epoch > 1 else -1.0
     plotted = time.monotonic()
+    if result.stopped_early:
+        return
     for epoch in range(first_epoch, config.epochs + 1):
         started = time.perf_counter()
         _train_mode(model, config)
         if learner.sampler is not None:
             learner.sampler.set_epoch(epoch)
-        train_loss, train_acc = _run_epoch(
+        trained = _run_epoch(
             learner.train_loader, learner.step, learner.optimiser, f"{name} epoch {epoch}/{config.epochs}",
-            config.progress and writes, None if parallel is None else parallel.sum,
+            config.progress and writes, None if parallel is None else parallel.sum, learner.loss_weight,
         )  # fmt: skip
         model.eval()
-        val_loss, val_acc = _run_epoch(
+        validated = _run_epoch(
             learner.val_loader, learner.step, None, "validation", config.progress and writes
         )
         seconds = time.perf_counter() - started
+        train_loss, train_acc, val_loss, val_acc = (
+            trained.loss,
+            trained.accuracy,
+            validated.loss,
+            validated.accuracy,
+        )
+        if concept:  # the concept losses together; the accuracy is the object head's
+            train_loss = learner.loss_weight * trained.loss + trained.auxiliary
+            val_loss = learner.loss_weight * validated.loss + validated.auxiliary
         result.history.append(EpochMetrics(epoch, train_loss, train_acc, val_loss, val_acc, seconds))
         echo(
             f"{name} epoch {epoch}/{config.epochs}: train loss {train_loss:.4f} acc {train_acc:.3f} | "
             f"val loss {val_loss:.4f} acc {val_acc:.3f} | {seconds:.1f} s"
         )
         info = {**training_info, "epoch": epoch, "val_accuracy": val_acc, "val_loss": val_loss}
-        if val_acc > best_accuracy:
+        improved = (-val_loss > (result.best_score if result.best_score is not None else -math.inf)) if concept \
+            else val_acc > best_accuracy  # fmt: skip
+        if improved:
             best_accuracy = val_acc
             result.best_epoch, result.best_val_accuracy = epoch, val_acc
-        if not writes:
+            result.best_score = -val_loss if concept else None
+        if patience is not None and epoch - result.best_epoch >= patience and epoch < config.epochs:
+            result.stopped_early = True
+            echo(f"{name}: stopping after epoch {epoch}: no better validation for {patience} epochs")
+        final = epoch == config.epochs or result.stopped_early
+        if writes:
+            _save_epoch(model, learner, info, result, device, generator, epoch)
+            plot = final or time.monotonic() - plotted >= PLOT_EVERY_S
+            _write_metrics(result.run_dir, result.history, plot)
+            plotted = time.monotonic() if plot else plotted
+        if result.stopped_early:
+            break
+
+
+def _save_epoch(
+    model: Model, learner: _Learner, info: dict[str, Any], result: SplitResult, device: torch.device,
+    generator: torch.Generator, epoch: int,
+) -> None:  # fmt: skip
+    """Write this epoch's `best` (when it is the best so far) and `last`, with the training state a
+    resumed run continues from."""
+    state = _training_state(result, learner, generator, model, epoch).to_bytes()  # before folding
+    with _folded_standardisation(model, learner.standardised):
+        model.cpu()
+        if result.best_epoch == epoch:
+            save_checkpoint(model, checkpoint_config(model, info), result.best)
+        save_checkpoint(model, checkpoint_config(model, info), result.last, extra={STATE_NAME: state})
+        model.to(device)
+
+
+def _fit_concept_checkpoints(result: SplitResult, train_set: Any, device: torch.device) -> None:
+    """Stage 2 of the concept recipe, once training has ended: the outcome head of `best` and of
+    `last`, each fitted on the concepts of its own weights over the training grasps, saved back (a
+    checkpoint already fitted at its own epoch, after a resumed run, is left as it is). Until then
+    a checkpoint's outcome head is the population's interval and its config has no `concept_head`."""
+    for folder in (result.best, result.last):
+        config = read_checkpoint_config(folder)
+        fitted = config.training.get("concept_head", {}).get("fitted_epoch")
+        if fitted is not None and fitted == config.training.get("epoch"):
             continue
-        state = _training_state(result, learner, generator, model, epoch).to_bytes()  # before folding
-        with _folded_standardisation(model, learner.standardised):
-            model.cpu()
-            if result.best_epoch == epoch:
-                save_checkpoint(model, checkpoint_config(model, info), result.best)
-            save_checkpoint(model, checkpoint_config(model, info), result.last, extra={STATE_NAME: state})
-            model.to(device)
-        plot = epoch == config.epochs or time.monotonic() - plotted >= PLOT_EVERY_S
-        _write_metrics(result.run_dir, result.history, plot)
-        plotted = time.monotonic() if plot else plotted
+        model, _ = load_checkpoint(folder)
+        assert isinstance(model, GraspOutcomeModel)
+        fit = fit_concept_head(model.to(device), train_set, device)
+        training = {
+            **config.training,
+            "concept_head": {**fit.to_json(), "fitted_epoch": config.training.get("epoch")},
+        }
+        state = folder / STATE_NAME
+        extra = {STATE_NAME: state.read_bytes()} if state.is_file() else None
+        save_checkpoint(model.cpu(), checkpoint_config(model, training), folder, extra=extra)
 
 
 def _score_test(
@@ -816,8 +1024,11 @@ def _resume(
         head.load_state_dict(state.head)  # the head as it trains, not with the standardisation folded in
     learner.optimiser.load_state_dict(state.optimizer)
     generator.set_state(state.generator)
+    if learner.augmentation is not None and state.augmentation is not None:
+        learner.augmentation.set_state(state.augmentation)
     result.history = [EpochMetrics(**row) for row in state.history]
     result.best_epoch, result.best_val_accuracy = state.best_epoch, state.best_val_accuracy
+    result.best_score, result.stopped_early = state.best_score, state.stopped
 
 
 def train_split(
@@ -846,7 +1057,7 @@ def train_split(
     model.to(device)
     lr = config.lr if config.lr is not None else default_lr(origin["preset"])
     batch_size = config.batch_size or DEFAULT_BATCH[config.task]
-    split, datasets = _split_datasets(config, split, object_classes, cache)
+    split, datasets = _split_datasets(config, split, object_classes, cache, model.spec)
     generator = torch.Generator().manual_seed(config.seed + split_index)
     result = SplitResult(split.name, run_dir, run_dir / "best", run_dir / "last")
     plain = _training_info(config, split, split_index, datasets, object_classes, origin, lr, batch_size, None)
@@ -854,6 +1065,13 @@ def train_split(
         plain["data_parallel_workers"] = parallel.world_size  # batch_size is per worker
     if config.task == "grasp":
         plain["object_loss"] = object_loss_weight(config, model)
+        if is_concept_model(model):
+            plain["concept_recipe"] = {
+                "contact_loss": 1.0 if config.contact_loss is None else config.contact_loss,
+                "weight_decay": WEIGHT_DECAY if config.weight_decay is None else config.weight_decay,
+                "patience": PATIENCE if config.patience is None else config.patience,
+                "augment": config.augment,
+            }
         readout = plain.get("tactile_readout")
         echo(
             f"{split.name}: tactile readout fitted on {readout['labels']} training grasps (the tactile rule reads it)"
@@ -882,6 +1100,8 @@ def train_split(
         echo(f"{split.name}: resuming after epoch {resumed[0].epoch} of {config.epochs}")
     info = {**plain, "pixel_mean": pixel_means}
     _train_epochs(config, model, learner, info, result, device, echo, generator, first_epoch, parallel)
+    if writes and is_concept_model(model) and config.task == "grasp":
+        _fit_concept_checkpoints(result, learner.train_loader.dataset, device)
     if split.test and writes:
         _score_test(config, datasets["test"], result, batch_size, echo)
     return result
@@ -929,9 +1149,7 @@ def _train(config: TrainConfig, echo: Callable[[str], None]) -> TrainResult:
     else:
         # Every episode decoded once, on the idle cores at once (the first epoch then only reads).
         decode_jobs = config.threads or default_threads()
-        fill_cache(
-            build_dataset(config.task, records, object_classes=object_classes, cache=cache), decode_jobs
-        )
+        fill_cache(_dataset(config, records, object_classes, cache, planned_spec(config)), decode_jobs)
         results = [
             train_split(config, split, index, folder, object_classes, cache, echo)
             for index, (split, folder) in enumerate(zip(splits, folders, strict=True))
